@@ -1,0 +1,36 @@
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+
+export SDL_VIDEODRIVER ?= dummy
+export MPLBACKEND ?= Agg
+
+.PHONY: setup test demo bench lint clean
+
+$(PY):
+	$(PYTHON) -m venv $(VENV)
+
+$(STAMP): $(PY) pyproject.toml
+	$(PY) -m pip install --upgrade pip
+	$(PY) -m pip install torch==2.13.0
+	$(PY) -m pip install -e ".[all]"
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+test: $(STAMP)
+	$(PY) -m pytest -q
+
+demo: $(STAMP)
+	$(VENV)/bin/nsb-gym demo rigid_formation --out demo_out
+
+bench: $(STAMP)
+	$(PY) benchmarks/bench_nsb.py
+	$(PY) benchmarks/bench_envs.py
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check nsb_gym
+
+clean:
+	rm -rf $(VENV) demo_out .pytest_cache

@@ -1,0 +1,36 @@
+"""NSB core: task functions, priority composition and baselines (pure NumPy).
+
+Imports nothing from pymunk, gymnasium or pettingzoo: missions feed it plain position arrays.
+"""
+
+from .errors import InvalidGain, InvalidInput, NSBError, TaskDefinitionError
+from .nsb import (
+    METHODS,
+    ComposeTerms,
+    LevelTerm,
+    combine,
+    compose,
+    compose_terms,
+    layered,
+    motor_schema,
+    saturate,
+)
+from .obstacle import ClosestObstacles, ObstacleAvoidance, closest_obstacles
+from .tasks import (
+    AxisVariance,
+    Barycenter,
+    Circle,
+    MoveToGoal,
+    Perimeter,
+    RigidFormation,
+    Task,
+    Variance,
+)
+
+__all__ = [
+    "NSBError", "InvalidGain", "InvalidInput", "TaskDefinitionError",
+    "Task", "Barycenter", "Variance", "AxisVariance", "RigidFormation", "Circle", "Perimeter",
+    "MoveToGoal", "ObstacleAvoidance", "ClosestObstacles", "closest_obstacles",
+    "compose", "compose_terms", "layered", "motor_schema", "combine", "saturate",
+    "LevelTerm", "ComposeTerms", "METHODS",
+]

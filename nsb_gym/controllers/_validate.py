@@ -1,0 +1,102 @@
+"""Input validation shared by the NSB core (internal)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import InvalidGain, InvalidInput
+
+__all__ = ["as_positions", "as_velocities", "as_vector", "check_gain", "as_points", "as_segments"]
+
+
+def as_positions(p, name: str = "p") -> np.ndarray:
+    """Return ``p`` as a finite float64 (n, 2) array, n >= 1, or raise :class:`InvalidInput`."""
+    a = np.asarray(p, dtype=np.float64)
+    if a.ndim != 2 or a.shape[1] != 2 or a.shape[0] < 1:
+        raise InvalidInput(f"{name}: expected an (n, 2) array of planar positions in m, got shape {a.shape}")
+    if not np.isfinite(a).all():
+        raise InvalidInput(f"{name}: contains NaN or inf; positions must be finite")
+    return a
+
+
+def as_velocities(v, n: int, name: str = "v") -> np.ndarray:
+    """Return ``v`` as a finite float64 (n, 2) array, or raise :class:`InvalidInput`."""
+    a = np.asarray(v, dtype=np.float64)
+    if a.shape != (n, 2):
+        if a.shape == (2 * n,):
+            a = a.reshape(n, 2)
+        else:
+            raise InvalidInput(f"{name}: expected shape ({n}, 2) (or ({2 * n},)), got {a.shape}")
+    if not np.isfinite(a).all():
+        raise InvalidInput(f"{name}: contains NaN or inf")
+    return a
+
+
+def as_vector(x, m: int, name: str, allow_scalar: bool = False) -> np.ndarray:
+    """Return ``x`` as a finite float64 (m,) vector; an (m/2, 2) array is flattened."""
+    a = np.asarray(x, dtype=np.float64)
+    if a.shape != (m,):
+        if allow_scalar and a.ndim == 0:
+            a = np.full(m, float(a))
+        elif a.ndim == 2 and a.size == m and a.shape[1] == 2:
+            a = a.reshape(m)
+        else:
+            hint = " or a scalar" if allow_scalar else ""
+            raise InvalidInput(f"{name}: expected shape ({m},){hint}, got {a.shape}")
+    if not np.isfinite(a).all():
+        raise InvalidInput(f"{name}: contains NaN or inf")
+    return a
+
+
+def check_gain(gain):
+    """Validate a task gain: a positive finite scalar, or a square positive-definite matrix.
+
+    Returns a Python float for a scalar (never expanded into a matrix) or a float64 array.
+    """
+    g = np.asarray(gain, dtype=np.float64)
+    if g.ndim == 0:
+        if not np.isfinite(g) or g <= 0:
+            raise InvalidGain(f"gain: a scalar gain must be finite and > 0, got {float(g)}")
+        return float(g)
+    if g.ndim != 2 or g.shape[0] != g.shape[1]:
+        raise InvalidGain(f"gain: expected a scalar or a square (m, m) matrix, got shape {g.shape}")
+    if not np.isfinite(g).all():
+        raise InvalidGain("gain: matrix contains NaN or inf")
+    sym = 0.5 * (g + g.T)
+    if not np.allclose(g, g.T, atol=1e-12 * max(1.0, np.abs(g).max())):
+        raise InvalidGain("gain: a matrix gain must be symmetric positive definite")
+    if np.linalg.eigvalsh(sym).min() <= 0:
+        raise InvalidGain("gain: matrix is not positive definite (an eigenvalue is <= 0)")
+    return g.copy()
+
+
+def as_points(points, name: str = "points") -> np.ndarray:
+    """Return point obstacles as a finite (k, 2) array (k may be 0)."""
+    if points is None:
+        return np.zeros((0, 2))
+    a = np.asarray(points, dtype=np.float64)
+    if a.ndim == 1 and a.shape == (2,):
+        a = a[None, :]
+    if a.size == 0:
+        return np.zeros((0, 2))
+    if a.ndim != 2 or a.shape[1] != 2:
+        raise InvalidInput(f"{name}: expected a (k, 2) array of points in m, got shape {a.shape}")
+    if not np.isfinite(a).all():
+        raise InvalidInput(f"{name}: contains NaN or inf")
+    return a.copy()
+
+
+def as_segments(segments, name: str = "segments") -> np.ndarray:
+    """Return segment obstacles as a finite (k, 2, 2) array of end points (k may be 0)."""
+    if segments is None:
+        return np.zeros((0, 2, 2))
+    a = np.asarray(segments, dtype=np.float64)
+    if a.size == 0:
+        return np.zeros((0, 2, 2))
+    if a.shape == (2, 2):
+        a = a[None]
+    if a.ndim != 3 or a.shape[1:] != (2, 2):
+        raise InvalidInput(f"{name}: expected a (k, 2, 2) array [[a, b], ...] in m, got {a.shape}")
+    if not np.isfinite(a).all():
+        raise InvalidInput(f"{name}: contains NaN or inf")
+    return a.copy()

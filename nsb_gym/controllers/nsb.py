@@ -1,0 +1,188 @@
+r"""Priority composition of task velocities: NSB (3.7-3.8) and the two baselines of 3.1.
+
+A *stack* is a list of ``(task, sigma_d)`` or ``(task, sigma_d, sigma_d_dot)``, highest priority
+first. Three compositions share it, so the thesis' comparison is one argument away
+(:func:`combine` with ``method="nsb" | "layered" | "motor_schema"``):
+
+* :func:`compose`, NSB (3.7)-(3.8): :math:`v = v_1 + N_1 (v_2 + N_2 (v_3 + \dots))`, evaluated
+  bottom-up as :math:`v^{(i)} = v_i + N_i v^{(i+1)}`. Cost: one velocity and one projection per level,
+  each O(n).
+* :func:`layered`, competitive (3.1.1): for every vehicle, only the highest-priority task that is
+  active for it acts (obstacle rows are per vehicle; aggregate tasks act while their error norm
+  exceeds ``tolerance``).
+* :func:`motor_schema`, cooperative (3.1.2): the weighted sum of the task velocities, saturated.
+
+:func:`saturate` is the per-robot (or uniform) velocity-norm saturation used by all three.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._validate import as_positions
+from .errors import InvalidInput
+from .tasks import Task
+
+__all__ = ["compose", "compose_terms", "layered", "motor_schema", "combine", "saturate",
+           "LevelTerm", "ComposeTerms", "METHODS"]
+
+METHODS = ("nsb", "layered", "motor_schema")
+
+
+def saturate(v, max_speed, mode: str = "per_robot") -> np.ndarray:
+    """Saturate planar velocities ``v`` (n, 2) to norm ``max_speed`` (m/s).
+
+    ``mode="per_robot"`` clips each robot's norm independently (what a vehicle's actuators do);
+    ``mode="uniform"`` scales all robots by one factor so the fastest is at ``max_speed``, which keeps
+    the direction of the stacked vector and hence every null-space property of an NSB output.
+    ``max_speed`` is a scalar or an (n,) array (per_robot only); ``None`` or inf returns a copy.
+    """
+    v = np.asarray(v, dtype=np.float64)
+    if v.ndim != 2 or v.shape[1] != 2:
+        raise InvalidInput(f"v: expected an (n, 2) array of velocities, got shape {v.shape}")
+    if max_speed is None:
+        return v.copy()
+    vmax = np.asarray(max_speed, dtype=np.float64)
+    if np.any(np.isnan(vmax)) or np.any(vmax < 0):
+        raise InvalidInput(f"max_speed: must be >= 0, got {max_speed}")
+    norm = np.sqrt(np.einsum("ij,ij->i", v, v))
+    if mode == "per_robot":
+        scale = np.minimum(1.0, np.divide(vmax, norm, out=np.ones_like(norm), where=norm > vmax))
+        return v * scale[:, None]
+    if mode == "uniform":
+        if vmax.ndim != 0:
+            raise InvalidInput("max_speed: uniform saturation takes a scalar max_speed")
+        peak = norm.max(initial=0.0)
+        return v * (float(vmax) / peak) if peak > vmax else v.copy()
+    raise InvalidInput(f"mode: unknown saturation mode {mode!r}; expected 'per_robot' or 'uniform'")
+
+
+def _levels(stack):
+    out = []
+    if not isinstance(stack, (list, tuple)) or len(stack) == 0:
+        raise InvalidInput("stack: expected a non-empty list of (task, sigma_d[, sigma_d_dot])")
+    for k, entry in enumerate(stack):
+        if not isinstance(entry, (list, tuple)) or len(entry) not in (2, 3):
+            raise InvalidInput(f"stack[{k}]: expected (task, sigma_d) or (task, sigma_d, sigma_d_dot)")
+        task = entry[0]
+        if not isinstance(task, Task):
+            raise InvalidInput(f"stack[{k}]: {task!r} is not an nsb_gym.controllers Task")
+        out.append((task, entry[1], entry[2] if len(entry) == 3 else None))
+    return out
+
+
+@dataclass(frozen=True)
+class LevelTerm:
+    """One priority level of an NSB composition.
+
+    Attributes:
+        task: the task object.
+        sigma: task value (m,).
+        error: sigma_d - sigma (m,).
+        velocity: the task's own velocity v_i (3.6), (n, 2).
+        contribution: what the level adds to the output, N_1 ... N_{i-1} v_i, (n, 2).
+    """
+
+    task: Task
+    sigma: np.ndarray
+    error: np.ndarray
+    velocity: np.ndarray
+    contribution: np.ndarray
+
+
+@dataclass(frozen=True)
+class ComposeTerms:
+    """Inspectable NSB composition: ``velocity`` (n, 2) and one :class:`LevelTerm` per level."""
+
+    velocity: np.ndarray
+    levels: tuple
+
+    @property
+    def errors(self) -> tuple:
+        """Task errors by priority, each (m_i,)."""
+        return tuple(t.error for t in self.levels)
+
+
+def compose(p, stack) -> np.ndarray:
+    """NSB composition (3.7)-(3.8) of ``stack`` at positions ``p``; returns (n, 2) velocities (m/s)."""
+    p = as_positions(p)
+    levels = _levels(stack)
+    v = None
+    for task, sd, sdd in reversed(levels):
+        state = task._prepare(p)
+        vi = task._velocity(state, sd, sdd)[0]
+        v = vi if v is None else vi + task._null(state, v)
+    return v
+
+
+def compose_terms(p, stack) -> ComposeTerms:
+    """NSB composition with every level's sigma, error, own velocity and contribution.
+
+    The contributions sum to :func:`compose`'s output. Costs O(L^2) projections for L levels, so
+    use :func:`compose` in hot loops and this for ``info`` and debugging.
+    """
+    p = as_positions(p)
+    levels = _levels(stack)
+    states, terms = [], []
+    for task, sd, sdd in levels:
+        st = task._prepare(p)
+        vi, sig, e = task._velocity(st, sd, sdd)
+        c = vi
+        for higher, hst in zip(reversed([lv[0] for lv in levels[:len(states)]]), reversed(states)):
+            c = higher._null(hst, c)
+        states.append(st)
+        terms.append(LevelTerm(task, sig, e, vi, c))
+    total = np.sum([t.contribution for t in terms], axis=0)
+    return ComposeTerms(total, tuple(terms))
+
+
+def layered(p, stack, tolerance: float = 1e-3) -> np.ndarray:
+    """Competitive / layered coordination (3.1.1): per vehicle, only the highest active task acts.
+
+    A per-vehicle task (obstacle avoidance, circle, goal) is active for the vehicles whose own row
+    error exceeds ``tolerance``; an aggregate task (barycenter, variance, formation, perimeter) is
+    active for every vehicle while its error norm exceeds ``tolerance``. Vehicles with no active
+    task get zero velocity.
+    """
+    p = as_positions(p)
+    n = p.shape[0]
+    v = np.zeros((n, 2))
+    free = np.ones(n, dtype=bool)
+    for task, sd, sdd in _levels(stack):
+        st = task._prepare(p)
+        vi, _, e = task._velocity(st, sd, sdd)
+        take = free & task._active_vehicles(st, e, tolerance)
+        v[take] = vi[take]
+        free &= ~take
+        if not free.any():
+            break
+    return v
+
+
+def motor_schema(p, stack, weights=None, max_speed=None) -> np.ndarray:
+    """Cooperative / motor-schema coordination (3.1.2): ``saturate(sum_i w_i v_i, max_speed)``.
+
+    ``weights`` defaults to 1 per level; ``max_speed`` (m/s) None means no saturation.
+    """
+    p = as_positions(p)
+    levels = _levels(stack)
+    w = np.ones(len(levels)) if weights is None else np.asarray(weights, dtype=np.float64)
+    if w.shape != (len(levels),) or not np.isfinite(w).all():
+        raise InvalidInput(f"weights: expected {len(levels)} finite weights, got {w.shape}")
+    v = np.zeros_like(p)
+    for wi, (task, sd, sdd) in zip(w, levels):
+        v += wi * task._velocity(task._prepare(p), sd, sdd)[0]
+    return saturate(v, max_speed)
+
+
+def combine(p, stack, method: str = "nsb", **kwargs) -> np.ndarray:
+    """Compose ``stack`` with ``method`` in ``METHODS`` ("nsb", "layered", "motor_schema")."""
+    if method == "nsb":
+        return compose(p, stack, **kwargs)
+    if method == "layered":
+        return layered(p, stack, **kwargs)
+    if method == "motor_schema":
+        return motor_schema(p, stack, **kwargs)
+    raise InvalidInput(f"method: unknown composition {method!r}; expected one of {METHODS}")

@@ -1,0 +1,480 @@
+r"""Task functions of the Null-Space-based Behavioral (NSB) control (thesis ch. 3-4).
+
+Glossary (thesis symbols, kept inside ``controllers/``):
+
+* ``p``: positions, float64 (n, 2) in m; the stacked vector of the thesis is ``p.ravel()``
+  (columns x1, y1, x2, y2, ...).
+* ``sigma = f(p)``: the task variable, shape (m,); ``J = df/dp``: its (m, 2n) Jacobian.
+* ``Lambda``: the task gain, a positive scalar or an (m, m) positive-definite matrix.
+* Task velocity (3.6): :math:`v = J^\dagger (\dot\sigma_d + \Lambda (\sigma_d - \sigma))`.
+* Null-space projection: :math:`N v = (I - J^\dagger J) v`.
+
+Every task exposes ``value``, ``jacobian`` (dense, for analysis and tests only), ``error``,
+``velocity`` and ``null_project``. ``velocity`` and ``null_project`` are O(n) closed forms; nothing
+of size (2n)^2 is built outside ``jacobian()``.
+
+Singularity robustness (4.1.3, ref. [45]). Where a Jacobian row can vanish (zero variance, a robot on
+the circle centre, coincident robots, a robot on its obstacle) the pseudo-inverse is the damped
+least-squares one, :math:`J^T (J J^T + \lambda^2 I)^{-1}`, with the *variable* damping of
+Nakamura/Chiaverini applied to each singular value ``s`` of the row block:
+:math:`\lambda^2 = \lambda_{max}^2 (1 - (s/\epsilon)^2)` for ``s < eps`` and 0 otherwise
+(defaults ``damping_eps = 1e-2``, ``damping_max = 1e-2``). Away from singularities (``s >= eps``)
+the pseudo-inverse is therefore exact; at a singularity the output stays finite (a zero row gives a
+zero velocity and an identity projector).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._validate import as_positions, as_vector, as_velocities, check_gain
+from .errors import InvalidInput, TaskDefinitionError
+
+__all__ = [
+    "Task",
+    "Barycenter",
+    "Variance",
+    "AxisVariance",
+    "RigidFormation",
+    "Circle",
+    "Perimeter",
+    "MoveToGoal",
+]
+
+DAMPING_EPS = 1e-2
+DAMPING_MAX = 1e-2
+
+
+class Task:
+    """Base class of an NSB task function.
+
+    Subclasses implement ``_prepare(p) -> state`` (geometry shared by the other hooks),
+    ``_dim(state)``, ``_value(state)``, ``_pinv(state, x)`` (:math:`J^\\dagger x`, returning (n, 2)),
+    ``_null(state, v)`` (:math:`(I - J^\\dagger J) v`) and ``_jacobian(state)``.
+
+    Args:
+        gain: Lambda, a positive scalar or an (m, m) symmetric positive-definite matrix.
+        damping_eps: singular value below which damping starts (see module docstring).
+        damping_max: maximum damping factor lambda_max.
+    """
+
+    #: whether a scalar ``sigma_d`` is broadcast to the task dimension
+    scalar_sigma_ok = False
+    #: True for tasks whose rows each belong to one vehicle (layered baseline selects per vehicle)
+    per_vehicle = False
+
+    def __init__(self, gain=1.0, *, damping_eps: float = DAMPING_EPS, damping_max: float = DAMPING_MAX):
+        self.gain = gain
+        if not (np.isfinite(damping_eps) and damping_eps > 0):
+            raise TaskDefinitionError(f"damping_eps: must be finite and > 0, got {damping_eps}")
+        if not (np.isfinite(damping_max) and damping_max > 0):
+            raise TaskDefinitionError(f"damping_max: must be finite and > 0, got {damping_max}")
+        self.damping_eps = float(damping_eps)
+        self.damping_max = float(damping_max)
+
+    # ----------------------------------------------------------------------------- gain
+    @property
+    def gain(self):
+        """Lambda: a float, or a copy-on-set (m, m) positive-definite matrix."""
+        return self._gain
+
+    @gain.setter
+    def gain(self, value):
+        self._gain = check_gain(value)
+
+    def _apply_gain(self, e: np.ndarray) -> np.ndarray:
+        g = self._gain
+        if isinstance(g, float):
+            return g * e
+        if g.shape[0] != e.shape[0]:
+            raise InvalidInput(
+                f"gain: matrix gain is {g.shape} but {type(self).__name__} has dimension "
+                f"m = {e.shape[0]} here; use a scalar gain or an ({e.shape[0]}, {e.shape[0]}) matrix"
+            )
+        return g @ e
+
+    def _inv_sq(self, s2: np.ndarray) -> np.ndarray:
+        """1 / (s^2 + lambda^2(s)) with the variable damping of the module docstring."""
+        eps2 = self.damping_eps**2
+        lam2 = np.where(s2 < eps2, self.damping_max**2 * (1.0 - s2 / eps2), 0.0)
+        return 1.0 / (s2 + lam2)
+
+    # ----------------------------------------------------------------------------- public API
+    def value(self, p) -> np.ndarray:
+        """Task variable sigma = f(p), shape (m,)."""
+        return self._value(self._prepare(as_positions(p)))
+
+    def jacobian(self, p) -> np.ndarray:
+        """Dense (m, 2n) Jacobian, columns x1, y1, x2, y2, ... (analysis and tests only)."""
+        return self._jacobian(self._prepare(as_positions(p)))
+
+    def error(self, p, sigma_d) -> np.ndarray:
+        """Task error sigma_d - sigma, shape (m,)."""
+        s = self._prepare(as_positions(p))
+        sig = self._value(s)
+        return self._sigma_d(sigma_d, sig.shape[0], s) - sig
+
+    def velocity(self, p, sigma_d, sigma_d_dot=None) -> np.ndarray:
+        """Task velocity (3.6): J^+ (sigma_d_dot + Lambda (sigma_d - sigma)), shape (n, 2) in m/s."""
+        return self._velocity(self._prepare(as_positions(p)), sigma_d, sigma_d_dot)[0]
+
+    def null_project(self, p, v) -> np.ndarray:
+        """Project velocities into the task's null space: (I - J^+ J) v, shape (n, 2)."""
+        p = as_positions(p)
+        return self._null(self._prepare(p), as_velocities(v, p.shape[0]))
+
+    # ----------------------------------------------------------------------------- internals
+    def _sigma_d(self, sigma_d, m: int, state) -> np.ndarray:
+        return as_vector(sigma_d, m, "sigma_d", allow_scalar=self.scalar_sigma_ok)
+
+    def _velocity(self, state, sigma_d, sigma_d_dot):
+        """Return (velocity (n, 2), sigma (m,), error (m,)) for a prepared state."""
+        sig = self._value(state)
+        m = sig.shape[0]
+        e = self._sigma_d(sigma_d, m, state) - sig
+        x = self._apply_gain(e)
+        if sigma_d_dot is not None:
+            x = x + as_vector(sigma_d_dot, m, "sigma_d_dot", allow_scalar=self.scalar_sigma_ok)
+        return self._pinv(state, x), sig, e
+
+    def _active_vehicles(self, state, e: np.ndarray, tolerance: float) -> np.ndarray:
+        """Vehicles this task acts on in the layered baseline: all while |e| > tolerance."""
+        n = self._n(state)
+        return np.full(n, bool(e.size) and float(np.linalg.norm(e)) > tolerance)
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(gain={self._gain!r})"
+
+
+def _blocks_to_dense(rows: np.ndarray, n: int) -> np.ndarray:
+    """Dense (n, 2n) matrix with row i holding rows[i] (2,) at columns 2i, 2i+1."""
+    J = np.zeros((n, 2 * n))
+    idx = np.arange(n)
+    J[idx, 2 * idx] = rows[:, 0]
+    J[idx, 2 * idx + 1] = rows[:, 1]
+    return J
+
+
+class Barycenter(Task):
+    r"""Platoon barycenter (4.1.1): :math:`\sigma_b = \frac{1}{n}\sum_i p_i \in R^2`.
+
+    :math:`J_b = \frac{1}{n}[I_2 \dots I_2]`; :math:`J_b^\dagger` stacks identities (4.1), so the task
+    velocity moves every robot by the same vector, and the null-space projector (4.2) subtracts the
+    mean velocity. Never singular, so no damping is applied. ``sigma_d`` has shape (2,).
+    """
+
+    def _prepare(self, p):
+        return p
+
+    @staticmethod
+    def _n(p):
+        return p.shape[0]
+
+    def _value(self, p):
+        return p.mean(axis=0)
+
+    def _pinv(self, p, x):
+        return np.broadcast_to(x, p.shape).copy()
+
+    def _null(self, p, v):
+        return v - v.mean(axis=0)
+
+    def _jacobian(self, p):
+        n = p.shape[0]
+        return np.tile(np.eye(2), n) / n
+
+
+class _Deviation:
+    """Shared geometry of the spread tasks: deviations from the barycenter."""
+
+    __slots__ = ("n", "d")
+
+    def __init__(self, p):
+        self.n = p.shape[0]
+        self.d = p - p.mean(axis=0)
+
+
+class Variance(Task):
+    r"""Mono-dimensional platoon variance (4.4): :math:`\sigma_v = \frac1n\sum_i |p_i - \bar p|^2`.
+
+    Jacobian: :math:`J_v = \frac{2}{n}[\dots (p_i - \bar p)^T \dots]`. **Erratum**: the thesis
+    prints the factor as :math:`2(n-1)/n^2` in (4.5) (and its inverse in (4.6)); the exact
+    derivative, checked by finite differences, is :math:`2/n` (the barycenter's dependence on
+    :math:`p_i` cancels because :math:`\sum_i (p_i - \bar p) = 0`). This class uses 2/n.
+    The closed-form pseudo-inverse is :math:`J_v^T / |J_v|^2`, damped near zero spread.
+    ``sigma_d`` has shape (1,) or is a scalar, in m^2.
+    """
+
+    scalar_sigma_ok = True
+
+    def _prepare(self, p):
+        return _Deviation(p)
+
+    @staticmethod
+    def _n(s):
+        return s.n
+
+    def _value(self, s):
+        return np.array([np.einsum("ij,ij->", s.d, s.d) / s.n])
+
+    def _row_sq(self, s):
+        return (2.0 / s.n) ** 2 * np.einsum("ij,ij->", s.d, s.d)
+
+    def _pinv(self, s, x):
+        return s.d * ((2.0 / s.n) * x[0] * self._inv_sq(self._row_sq(s)))
+
+    def _null(self, s, v):
+        jv = (2.0 / s.n) * np.einsum("ij,ij->", s.d, v)
+        return v - s.d * ((2.0 / s.n) * jv * self._inv_sq(self._row_sq(s)))
+
+    def _jacobian(self, s):
+        return (2.0 / s.n) * s.d.reshape(1, -1)
+
+
+class AxisVariance(Task):
+    r"""Per-axis platoon variance (4.7 in the plane): :math:`\sigma_v = \frac1n \sum_i
+    [(x_i - \bar x)^2, (y_i - \bar y)^2]`.
+
+    The two Jacobian rows, :math:`\frac2n (x_i - \bar x)` on the x columns and
+    :math:`\frac2n (y_i - \bar y)` on the y columns, are orthogonal, so the pseudo-inverse (4.9)
+    is row-wise. **Erratum** as for :class:`Variance`: (4.8) prints :math:`2(n-1)/n^2`; the exact
+    factor used here is :math:`2/n`. Each row is damped near zero spread on its axis.
+    ``sigma_d`` has shape (2,), in m^2.
+    """
+
+    def _prepare(self, p):
+        return _Deviation(p)
+
+    @staticmethod
+    def _n(s):
+        return s.n
+
+    def _value(self, s):
+        return np.einsum("ij,ij->j", s.d, s.d) / s.n
+
+    def _inv(self, s):
+        return self._inv_sq((2.0 / s.n) ** 2 * np.einsum("ij,ij->j", s.d, s.d))
+
+    def _pinv(self, s, x):
+        return s.d * ((2.0 / s.n) * x * self._inv(s))
+
+    def _null(self, s, v):
+        jv = (2.0 / s.n) * np.einsum("ij,ij->j", s.d, v)
+        return v - s.d * ((2.0 / s.n) * jv * self._inv(s))
+
+    def _jacobian(self, s):
+        J = np.zeros((2, 2 * s.n))
+        J[0, 0::2] = (2.0 / s.n) * s.d[:, 0]
+        J[1, 1::2] = (2.0 / s.n) * s.d[:, 1]
+        return J
+
+
+class RigidFormation(Task):
+    r"""Rigid formation relative to the barycenter (4.1.4): :math:`\sigma_f = [p_i - \bar p]_i \in R^{2n}`.
+
+    :math:`J_f = (I_n - \frac1n 1 1^T) \otimes I_2` (4.11-4.12) is symmetric and idempotent, so
+    :math:`J_f^\dagger = J_f`: the task velocity is the centred gain-scaled error and the null-space
+    projector keeps only the common (mean) velocity. ``sigma_d`` holds the desired offsets from the
+    barycenter, flattened to (2n,) (an (n, 2) array is accepted).
+    """
+
+    def _prepare(self, p):
+        return _Deviation(p)
+
+    @staticmethod
+    def _n(s):
+        return s.n
+
+    def _value(self, s):
+        return s.d.reshape(-1)
+
+    def _pinv(self, s, x):
+        x = x.reshape(s.n, 2)
+        return x - x.mean(axis=0)
+
+    def _null(self, s, v):
+        return np.broadcast_to(v.mean(axis=0), v.shape).copy()
+
+    def _jacobian(self, s):
+        n = s.n
+        return np.kron(np.eye(n) - np.full((n, n), 1.0 / n), np.eye(2))
+
+
+def _as_center(c, name: str) -> np.ndarray:
+    a = np.asarray(c, dtype=np.float64)
+    if a.shape != (2,):
+        raise TaskDefinitionError(f"{name}: expected a point of shape (2,) in m, got {a.shape}")
+    if not np.isfinite(a).all():
+        raise TaskDefinitionError(f"{name}: contains NaN or inf")
+    return a.copy()
+
+
+class _RowBlocks:
+    """Geometry of tasks with one row per vehicle, row i = d_i^T on vehicle i's columns."""
+
+    __slots__ = ("n", "d", "s2")
+
+    def __init__(self, d):
+        self.n = d.shape[0]
+        self.d = d
+        self.s2 = np.einsum("ij,ij->i", d, d)
+
+
+class Circle(Task):
+    r"""Keep each robot on a circle around ``center`` (4.14-4.19, the planar sphere task).
+
+    :math:`\sigma_{s,i} = \frac12 |p_i - c|^2`, so ``sigma_d`` is :math:`r^2/2` per robot, shape (n,)
+    (a scalar is broadcast; see :meth:`sigma_d_for_radius`). :math:`J_s = \mathrm{blkdiag}((p_i -
+    c)^T)` (4.16) with the row-wise pseudo-inverse (4.17); a robot at the centre gets a damped, zero
+    row. ``center`` may be moved between calls (e.g. an escorted target).
+    """
+
+    scalar_sigma_ok = True
+    per_vehicle = True
+
+    def __init__(self, center=(0.0, 0.0), gain=1.0, **kwargs):
+        super().__init__(gain, **kwargs)
+        self.center = center
+
+    @property
+    def center(self) -> np.ndarray:
+        """Circle centre c, (2,) in m (set by copy)."""
+        return self._center
+
+    @center.setter
+    def center(self, c):
+        self._center = _as_center(c, "center")
+
+    @staticmethod
+    def sigma_d_for_radius(radius: float, n: int) -> np.ndarray:
+        """sigma_d = r^2 / 2 for every robot (4.19), shape (n,)."""
+        return np.full(n, 0.5 * float(radius) ** 2)
+
+    def _prepare(self, p):
+        return _RowBlocks(p - self._center)
+
+    @staticmethod
+    def _n(s):
+        return s.n
+
+    def _value(self, s):
+        return 0.5 * s.s2
+
+    def _pinv(self, s, x):
+        return s.d * (x * self._inv_sq(s.s2))[:, None]
+
+    def _null(self, s, v):
+        return v - s.d * (np.einsum("ij,ij->i", s.d, v) * self._inv_sq(s.s2))[:, None]
+
+    def _jacobian(self, s):
+        return _blocks_to_dense(s.d, s.n)
+
+    def _active_vehicles(self, s, e, tolerance):
+        return np.abs(e) > tolerance
+
+
+class _PerimeterState:
+    __slots__ = ("n", "row", "length")
+
+    def __init__(self, n, row, length):
+        self.n, self.row, self.length = n, row, length
+
+
+class Perimeter(Task):
+    r"""Perimeter of the polygon of the robots ordered by angle around ``target`` (escort, 4.1.6).
+
+    The order ``k`` (4.20) sorts the robots by their angle around the target and changes as they
+    move; no slot is assigned in advance. **Erratum**: (4.20) defines :math:`\sigma_p` as half the sum
+    of squared sides (an area-like m^2 quantity) while (4.23) sets :math:`\sigma_{p,d} = n l`, a
+    length. This class makes the pair consistent by taking the *true perimeter*,
+    :math:`\sigma_p = \sum_j |p_{k_j} - p_{k_{j-1}}|` (m), so ``sigma_d = n * l`` (4.23) or
+    :math:`2 n r \cos(\pi/2 - \pi/n)` (4.24) apply as printed. Its Jacobian row for robot
+    :math:`k_j` is :math:`u_{j} - u_{j+1}`, :math:`u_j` the unit vector of side
+    :math:`p_{k_j} - p_{k_{j-1}}`; coincident neighbours contribute 0 (damped). Value shape (1,);
+    defined from n = 2 (for n = 2 the two "sides" are the same segment twice).
+    """
+
+    scalar_sigma_ok = True
+
+    def __init__(self, target=(0.0, 0.0), gain=1.0, **kwargs):
+        super().__init__(gain, **kwargs)
+        self.target = target
+
+    @property
+    def target(self) -> np.ndarray:
+        """Point the robots are ordered around, (2,) in m (set by copy)."""
+        return self._target
+
+    @target.setter
+    def target(self, c):
+        self._target = _as_center(c, "target")
+
+    @staticmethod
+    def sigma_d_for_window(window: float, n: int) -> np.ndarray:
+        """sigma_p,d = n l (4.23) for escape window ``l`` in m."""
+        return np.array([n * float(window)])
+
+    def _prepare(self, p):
+        n = p.shape[0]
+        rel = p - self._target
+        order = np.argsort(np.arctan2(rel[:, 1], rel[:, 0]), kind="stable")
+        q = p[order]
+        side = q - np.roll(q, 1, axis=0)  # side_j = p_kj - p_kj-1
+        length = np.sqrt(np.einsum("ij,ij->i", side, side))
+        u = np.divide(side, length[:, None], out=np.zeros_like(side), where=length[:, None] > 0)
+        row_sorted = u - np.roll(u, -1, axis=0)  # u_j - u_{j+1}
+        row = np.empty_like(p)
+        row[order] = row_sorted
+        return _PerimeterState(n, row, float(length.sum()))
+
+    @staticmethod
+    def _n(s):
+        return s.n
+
+    def _value(self, s):
+        return np.array([s.length])
+
+    def _pinv(self, s, x):
+        row = s.row
+        return row * (x[0] * self._inv_sq(np.einsum("ij,ij->", row, row)))
+
+    def _null(self, s, v):
+        row = s.row
+        jv = np.einsum("ij,ij->", row, v)
+        return v - row * (jv * self._inv_sq(np.einsum("ij,ij->", row, row)))
+
+    def _jacobian(self, s):
+        return s.row.reshape(1, -1).copy()
+
+
+class MoveToGoal(Task):
+    r"""Move to goal (3.4.2): :math:`\sigma = p`, :math:`J = I`, so :math:`v = \dot p_d + \Lambda(p_d - p)`.
+
+    Written for the single robot of chapter 3 (n = 1, value (2,)); for n robots it is the stacked
+    per-robot goal task (value (2n,), ``sigma_d`` the goals as (n, 2) or (2n,)). Full rank: its null
+    space is empty, so it subsumes any lower-priority task.
+    """
+
+    per_vehicle = True
+
+    def _prepare(self, p):
+        return p
+
+    @staticmethod
+    def _n(p):
+        return p.shape[0]
+
+    def _value(self, p):
+        return p.reshape(-1).copy()
+
+    def _pinv(self, p, x):
+        return x.reshape(p.shape).copy()
+
+    def _null(self, p, v):
+        return np.zeros_like(v)
+
+    def _jacobian(self, p):
+        return np.eye(p.size)
+
+    def _active_vehicles(self, p, e, tolerance):
+        return np.linalg.norm(e.reshape(-1, 2), axis=1) > tolerance
