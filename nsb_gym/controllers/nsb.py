@@ -42,6 +42,8 @@ def saturate(v, max_speed, mode: str = "per_robot") -> np.ndarray:
     v = np.asarray(v, dtype=np.float64)
     if v.ndim != 2 or v.shape[1] != 2:
         raise InvalidInput(f"v: expected an (n, 2) array of velocities, got shape {v.shape}")
+    if mode not in ("per_robot", "uniform"):
+        raise InvalidInput(f"mode: unknown saturation mode {mode!r}; expected 'per_robot' or 'uniform'")
     if max_speed is None:
         return v.copy()
     vmax = np.asarray(max_speed, dtype=np.float64)

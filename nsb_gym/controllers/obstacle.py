@@ -62,8 +62,11 @@ def _nearest_robots(p: np.ndarray, upper: float):
         return np.where(far, np.inf, d), np.where(far, -1, j)
     from scipy.spatial import cKDTree
 
-    d, j = cKDTree(p).query(p, k=[2], distance_upper_bound=upper)
-    d, j = d[:, 0], j[:, 0]
+    # k = 1, 2: with coincident robots the tree may list the other robot first and the query
+    # point itself second, so take the first neighbour that is not the robot itself
+    d, j = cKDTree(p).query(p, k=[1, 2], distance_upper_bound=upper)
+    col = (j[:, 0] == np.arange(n)).astype(np.intp)
+    d, j = d[np.arange(n), col], j[np.arange(n), col]
     far = ~np.isfinite(d)
     return d, np.where(far, -1, j)
 
@@ -84,7 +87,9 @@ def closest_obstacles(p, points=None, segments=None, avoid_robots=True,
     return _closest(p, pts, seg, avoid_robots, robot_range)
 
 
-def _closest(p, pts, seg, avoid_robots, robot_range) -> ClosestObstacles:
+def _closest(p, pts, seg, avoid_robots, robot_range, static_range=np.inf) -> ClosestObstacles:
+    """Closest obstacle among static ones nearer than ``static_range`` and robots nearer than
+    ``robot_range`` (ties: static first)."""
     n = p.shape[0]
     dist = np.full(n, np.inf)
     point = p.copy()
@@ -115,6 +120,10 @@ def _closest(p, pts, seg, avoid_robots, robot_range) -> ClosestObstacles:
         dist = np.where(better, d, dist)
         point[better] = q[rows[better], j[better]]
         kind[better], index[better] = KIND_SEGMENT, j[better]
+    if np.isfinite(static_range):
+        far = ~(dist < static_range)
+        dist[far], kind[far], index[far] = np.inf, KIND_NONE, -1
+        point[far] = p[far]
     if avoid_robots and n > 1:
         d, j = _nearest_robots(p, robot_range)
         better = d < dist
@@ -141,16 +150,22 @@ class ObstacleAvoidance(Task):
         activation_range: R, the task is active for a vehicle iff its closest-obstacle distance
             is below R (m, absolute). Defaults to ``safe_distance`` (push out only).
         avoid_robots: whether the other vehicles are obstacles.
+        robot_safe_distance: d for robot-robot rows (thesis 4.4.3 c: 20 cm between robots, 35 cm
+            from the ball); defaults to ``safe_distance``.
+        robot_activation_range: R for robot-robot rows; defaults to ``robot_safe_distance`` if that
+            is given, else ``activation_range``.
         gain: lambda_o, a scalar (or an (m, m) matrix, m = number of active vehicles).
 
-    ``sigma_d`` may be None (= d), a scalar or an (m,) array.
+    ``sigma_d`` may be None (= d, per row by the kind of the closest obstacle), a scalar or an
+    (m,) array.
     """
 
     scalar_sigma_ok = True
     per_vehicle = True
 
     def __init__(self, points=None, segments=None, safe_distance=0.16, activation_range=None,
-                 avoid_robots=True, gain=1.0, **kwargs):
+                 avoid_robots=True, gain=1.0, robot_safe_distance=None, robot_activation_range=None,
+                 **kwargs):
         super().__init__(gain, **kwargs)
         d = float(safe_distance)
         if not (np.isfinite(d) and d > 0):
@@ -160,6 +175,17 @@ class ObstacleAvoidance(Task):
             raise TaskDefinitionError(f"activation_range: must be > 0 m, got {activation_range}")
         self.safe_distance = d
         self.activation_range = r
+        rd = d if robot_safe_distance is None else float(robot_safe_distance)
+        if not (np.isfinite(rd) and rd > 0):
+            raise TaskDefinitionError(f"robot_safe_distance: must be finite and > 0 m, got {rd}")
+        if robot_activation_range is not None:
+            rr = float(robot_activation_range)
+        else:
+            rr = rd if robot_safe_distance is not None else r
+        if not (rr > 0) or np.isnan(rr):
+            raise TaskDefinitionError(f"robot_activation_range: must be > 0 m, got {rr}")
+        self.robot_safe_distance = rd
+        self.robot_activation_range = rr
         self.avoid_robots = bool(avoid_robots)
         self.set_obstacles(points, segments)
 
@@ -181,15 +207,16 @@ class ObstacleAvoidance(Task):
     def closest(self, p) -> ClosestObstacles:
         """Each vehicle's closest obstacle (robots searched within the activation range)."""
         return _closest(as_positions(p), self._points, self._segments, self.avoid_robots,
-                        self.activation_range)
+                        self.robot_activation_range)
 
     def active(self, p) -> np.ndarray:
         """Indices of the vehicles whose task is active (its rows, in vehicle order)."""
         return self._prepare(as_positions(p)).active
 
     def _prepare(self, p):
-        c = _closest(p, self._points, self._segments, self.avoid_robots, self.activation_range)
-        active = np.flatnonzero(c.dist < self.activation_range)
+        c = _closest(p, self._points, self._segments, self.avoid_robots, self.robot_activation_range,
+                     self.activation_range)
+        active = np.flatnonzero(np.isfinite(c.dist))
         dist = c.dist[active]
         diff = p[active] - c.point[active]
         r = np.divide(diff, dist[:, None], out=np.zeros_like(diff), where=dist[:, None] > 0)
@@ -197,7 +224,8 @@ class ObstacleAvoidance(Task):
 
     def _sigma_d(self, sigma_d, m, state):
         if sigma_d is None:
-            return np.full(m, self.safe_distance)
+            robot = state.closest.kind[state.active] == KIND_ROBOT
+            return np.where(robot, self.robot_safe_distance, self.safe_distance)
         return as_vector(sigma_d, m, "sigma_d", allow_scalar=True)
 
     @staticmethod

@@ -1,0 +1,124 @@
+"""Shared machinery of the two environment APIs: config, spaces, observations, info, rendering.
+
+:class:`MissionEnvCore` is mixed into the PettingZoo and the Gymnasium adapters; it holds the
+config, the scenario and the :class:`~nsb_gym.envs.core.sim.MissionSim`, and builds everything
+both APIs return from the once-per-step :class:`~nsb_gym.envs.core.scenario.StepMetrics`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from .config import config_from_kwargs
+from .observe import build_observations, obs_size
+from .sim import MissionSim
+
+__all__ = ["MissionEnvCore", "RENDER_MODES"]
+
+RENDER_MODES = ("human", "rgb_array")
+
+
+def _rebuild(cls, kwargs):
+    return cls(**kwargs)
+
+
+class MissionEnvCore:
+    """Config, simulation, observations, info and rendering shared by both adapters."""
+
+    scenario_cls = None  # set by each mission's env classes
+
+    def _init_core(self, render_mode, kwargs):
+        if render_mode is not None and render_mode not in RENDER_MODES:
+            raise ValueError(f"render_mode: expected one of {RENDER_MODES} or None, got {render_mode!r}")
+        sc = self.scenario_cls
+        self.config = config_from_kwargs(sc.config_cls, kwargs, sc.variant_defaults)
+        self.scenario = sc(self.config)
+        self.sim = MissionSim(self.scenario)
+        self.render_mode = render_mode
+        self._renderer = None
+        self.n_robots = self.config.n_robots
+        self.obs_dim = obs_size(self.config, self.scenario.n_features)
+        self._np_random_core = None
+
+    # pickling / deep copy: rebuilt from the config alone (state is not carried over)
+    def __reduce__(self):
+        kw = dataclasses.asdict(self.config)
+        kw["render_mode"] = self.render_mode
+        return (_rebuild, (type(self), kw))
+
+    # ------------------------------------------------------------------ typed state
+    @property
+    def positions(self) -> np.ndarray:
+        """(n_active, 2) true positions of the robots in the arena, m."""
+        return self.sim.true_positions.copy()
+
+    @property
+    def headings(self) -> np.ndarray:
+        """(n_active,) true headings, rad."""
+        return self.sim.true_headings.copy()
+
+    @property
+    def sim_time(self) -> float:
+        """Simulated time, s."""
+        return self.sim.time
+
+    @property
+    def alive(self) -> np.ndarray:
+        """(n_robots,) bool, robots currently in the arena."""
+        return self.sim.alive.copy()
+
+    @property
+    def dt(self) -> float:
+        """Control period, s."""
+        return self.config.dt
+
+    # ------------------------------------------------------------------ pieces
+    def _expert_matrix(self):
+        return self.sim.expert_actions("nsb") if self.config.expert_in_obs else None
+
+    def _obs_matrix(self) -> np.ndarray:
+        feats = self.scenario.agent_features(self.sim.snap)
+        return build_observations(self.sim, feats, self._expert_matrix())
+
+    def _info(self) -> dict:
+        m = self.sim.metrics
+        return {
+            "task_errors": dict(m.errors),
+            "collisions": int(m.collisions),
+            "new_contacts": int(m.new_contacts),
+            "min_separation": float(m.min_separation),
+            "success": bool(m.success),
+            "sim_time": float(m.time),
+            "n_active": int(self.sim.alive.sum()),
+        }
+
+    def _check_action_matrix(self, a, name="action") -> np.ndarray:
+        a = np.asarray(a, dtype=np.float64)
+        if a.shape != (self.n_robots, 2):
+            if a.shape == (2 * self.n_robots,):
+                a = a.reshape(self.n_robots, 2)
+            else:
+                raise ValueError(f"{name}: expected shape ({2 * self.n_robots},) (2 per robot), got {a.shape}")
+        if not np.isfinite(a).all():
+            raise ValueError(f"{name}: contains NaN or inf")
+        return a
+
+    # ------------------------------------------------------------------ rendering
+    def render(self):
+        """Render the current state: an (H, W, 3) uint8 frame ("rgb_array") or a window ("human")."""
+        if self.render_mode is None:
+            return None
+        if self._renderer is None:
+            from .render import Renderer
+
+            self._renderer = Renderer(self.config.arena, human=self.render_mode == "human",
+                                      fps=round(1.0 / self.config.dt))
+        return self._renderer.draw(self.sim, self.scenario)
+
+    def close(self):
+        """Close the render window, if any."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None

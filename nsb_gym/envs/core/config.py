@@ -1,0 +1,120 @@
+"""Frozen mission configurations (one dataclass per mission, units in the field comments).
+
+Every environment constructor keyword maps onto a field of its mission's config; unknown keys are
+rejected with a :class:`ValueError` that lists the valid ones, and ranges are checked in
+``__post_init__``. Pickling an environment stores the config alone.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["GroundConfig", "config_from_kwargs", "REALISM_HARD"]
+
+#: realism options switched on by every mission's "hard" variant (thesis 4.4.1 numbers)
+REALISM_HARD = dict(
+    drive="unicycle",
+    wheel_quantization=True,
+    position_noise=0.005,
+    heading_noise=float(np.deg2rad(1.0)),
+    command_period=0.12,
+    packet_loss=0.05,
+    command_delay=1,
+)
+
+
+@dataclass(frozen=True)
+class GroundConfig:
+    """Options shared by the Khepera II ground missions (4.4.1). Units: m, s, rad.
+
+    Realism options (off by default, thesis 4.4.1): wheel-speed quantization (0.8 cm/s, 9 deg/s),
+    Gaussian position / heading measurement noise (std, m / rad), a command period different from
+    the 0.1 s measurement period (the thesis' Bluetooth link: 0.12 s), lost command packets (the
+    robot keeps its previous command) and a command delay in control steps.
+    """
+
+    n_robots: int = 6
+    variant: str = ""
+    duration: float = 40.0  # s of simulated time before truncation
+    dt: float = 0.1  # s, control (and measurement) period
+    n_substeps: int = 10  # physics steps per control step
+    arena: tuple = (-0.2, -0.2, 2.4, 2.4)  # (xmin, ymin, xmax, ymax) m, walls
+    robot_radius: float = 0.04  # m, Khepera II
+    max_speed: float = 0.40  # m/s, linear saturation
+    max_turn_rate: float = float(np.pi)  # rad/s, 180 deg/s
+    drive: str = "unicycle"  # "unicycle" (point-offset heading control) or "holonomic"
+    heading_offset: float = 0.02  # m, point-offset distance b of the heading controller
+    wheel_quantization: bool = False
+    position_noise: float = 0.0  # m, std of measured positions
+    heading_noise: float = 0.0  # rad, std of measured headings
+    command_period: float | None = None  # s; None = dt
+    packet_loss: float = 0.0  # probability a robot's command packet is lost in a step
+    command_delay: int = 0  # control steps between a command and its application
+    expert_in_obs: bool = False  # append the agent's NSB expert action to its observation
+    n_neighbours: int = 3  # neighbours listed in each observation
+    n_obstacles: int = 2  # obstacles listed in each observation
+    contact_penalty: float = 1.0  # reward per new contact
+    remove_failed: bool = False  # PettingZoo removal semantics for lost robots
+
+    #: variant names of the mission (first is the default)
+    VARIANTS = ("default",)
+
+    def __post_init__(self):
+        if not self.variant:
+            object.__setattr__(self, "variant", self.VARIANTS[0])
+        if self.variant not in self.VARIANTS:
+            raise ValueError(f"variant: unknown variant {self.variant!r} for {type(self).__name__}; "
+                             f"expected one of {self.VARIANTS}")
+        _check(isinstance(self.n_robots, (int, np.integer)) and self.n_robots >= self.min_robots,
+               f"n_robots: expected an integer >= {self.min_robots}, got {self.n_robots!r}")
+        for name in ("duration", "dt", "robot_radius", "max_speed", "max_turn_rate", "heading_offset"):
+            v = getattr(self, name)
+            _check(np.isfinite(v) and v > 0, f"{name}: must be finite and > 0, got {v!r}")
+        _check(self.n_substeps >= 1, f"n_substeps: must be >= 1, got {self.n_substeps}")
+        _check(self.drive in ("unicycle", "holonomic"),
+               f"drive: expected 'unicycle' or 'holonomic', got {self.drive!r}")
+        _check(self.position_noise >= 0 and self.heading_noise >= 0, "position_noise/heading_noise: must be >= 0")
+        _check(self.command_period is None or self.command_period > 0, "command_period: must be > 0 or None")
+        _check(0 <= self.packet_loss < 1, f"packet_loss: must be in [0, 1), got {self.packet_loss}")
+        _check(self.command_delay >= 0, f"command_delay: must be >= 0, got {self.command_delay}")
+        _check(self.n_neighbours >= 0 and self.n_obstacles >= 0, "n_neighbours/n_obstacles: must be >= 0")
+        a = self.arena
+        _check(len(a) == 4 and a[0] < a[2] and a[1] < a[3], f"arena: expected (xmin, ymin, xmax, ymax), got {a}")
+
+    min_robots = 2
+
+    @property
+    def dt_physics(self) -> float:
+        """Physics step, s."""
+        return self.dt / self.n_substeps
+
+    @property
+    def max_steps(self) -> int:
+        """Control steps before truncation."""
+        return int(round(self.duration / self.dt))
+
+
+def _check(cond, msg):
+    if not cond:
+        raise ValueError(msg)
+
+
+def config_from_kwargs(cls, kwargs: dict, defaults_by_variant: dict | None = None):
+    """Build ``cls`` from constructor kwargs: unknown keys raise ``ValueError``; the variant's own
+    defaults (``defaults_by_variant[variant]``) apply to keys the caller did not give."""
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(kwargs) - names)
+    if unknown:
+        raise ValueError(f"unknown option(s) {unknown} for {cls.__name__}; valid options: {sorted(names)}")
+    variant = kwargs.get("variant") or cls.VARIANTS[0]
+    merged = {}
+    if variant == "hard":
+        merged.update(REALISM_HARD)
+    if defaults_by_variant and variant in defaults_by_variant:
+        merged.update(defaults_by_variant[variant])
+    merged.update(kwargs)
+    merged["variant"] = variant
+    return cls(**merged)

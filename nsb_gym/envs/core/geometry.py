@@ -1,0 +1,50 @@
+"""Geometry helpers shared by the missions: start configurations and formation shapes (m, rad)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["sample_positions", "line_offsets", "polygon_offsets", "obstacle_violation"]
+
+
+def sample_positions(rng: np.random.Generator, n: int, box, min_dist: float, avoid=None,
+                     avoid_dist: float = 0.0, max_tries: int = 20000) -> np.ndarray:
+    """``n`` positions uniform in ``box = (xmin, ymin, xmax, ymax)`` at least ``min_dist`` apart and
+    ``avoid_dist`` from the points of ``avoid`` (k, 2) (rejection sampling, deterministic in rng)."""
+    x0, y0, x1, y1 = box
+    out = np.zeros((0, 2))
+    avoid = np.zeros((0, 2)) if avoid is None else np.asarray(avoid, float).reshape(-1, 2)
+    for _ in range(max_tries):
+        if out.shape[0] == n:
+            return out
+        q = rng.uniform((x0, y0), (x1, y1))
+        if out.shape[0] and np.min(np.hypot(*(out - q).T)) < min_dist:
+            continue
+        if avoid.shape[0] and np.min(np.hypot(*(avoid - q).T)) < avoid_dist:
+            continue
+        out = np.vstack([out, q])
+    raise ValueError(f"could not place {n} robots {min_dist} m apart in box {box}: enlarge the arena")
+
+
+def line_offsets(n: int, spacing: float, angle: float) -> np.ndarray:
+    """Offsets (n, 2) from the barycenter of a line of ``n`` robots ``spacing`` m apart, rotated by
+    ``angle`` rad from the x axis (robot 0 at the negative end)."""
+    k = np.arange(n) - (n - 1) / 2.0
+    return spacing * k[:, None] * np.array([np.cos(angle), np.sin(angle)])
+
+
+def polygon_offsets(n: int, radius: float, phase: float = 0.0) -> np.ndarray:
+    """Offsets (n, 2) of the vertices of a regular polygon of circumradius ``radius`` m."""
+    a = phase + 2 * np.pi * np.arange(n) / n
+    return radius * np.stack([np.cos(a), np.sin(a)], axis=1)
+
+
+def obstacle_violation(task, p) -> float:
+    """Largest intrusion ``max(0, d - |p_i - p_o|)`` (m) into the safety distance of the obstacle
+    task ``task`` over the vehicles at positions ``p``: 0 when the distance is kept."""
+    if p.shape[0] == 0:
+        return 0.0
+    c = task.closest(p)
+    kind_d = np.where(c.kind == 3, task.robot_safe_distance, task.safe_distance)
+    gap = kind_d - c.dist
+    return float(max(0.0, np.max(np.where(np.isfinite(gap), gap, -np.inf), initial=0.0)))

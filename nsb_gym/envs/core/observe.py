@@ -1,0 +1,117 @@
+"""Per-agent observations, shared by every ground mission (fixed size, float32).
+
+Layout of one agent's vector (``K = n_neighbours``, ``M = n_obstacles``, ``k`` mission features):
+
+======================  =====  ==========================================================
+entries                 unit   meaning
+======================  =====  ==========================================================
+0-1                     m      own measured position x, y
+2-3                     -      cos, sin of own measured heading
+4-5                     m/s    own velocity
+6                       -      alive flag (1 in the arena, 0 lost: all other entries 0)
+7 .. 7+k                task   the mission's task errors for this agent (see the mission)
+next 3K                 m, -   K nearest robots: relative x, y and a present flag, nearest first
+next 3M                 m, -   M nearest obstacles (points, closest points of segments, ball):
+                               relative x, y of the closest point and a present flag
+last 2 (option)         -      the agent's NSB expert action, in [-1, 1]
+======================  =====  ==========================================================
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["obs_size", "build_observations"]
+
+
+def obs_size(cfg, n_features: int) -> int:
+    """Length of one agent's observation."""
+    return 7 + n_features + 3 * cfg.n_neighbours + 3 * cfg.n_obstacles + (2 if cfg.expert_in_obs else 0)
+
+
+def _k_nearest(p: np.ndarray, q: np.ndarray, k: int, exclude_self: bool):
+    """Indices (n, k) and distances of the k nearest rows of q to each row of p (inf padded)."""
+    n, m = p.shape[0], q.shape[0]
+    kk = min(k, m - (1 if exclude_self else 0))
+    idx = np.zeros((n, k), dtype=np.intp)
+    dist = np.full((n, k), np.inf)
+    if kk <= 0:
+        return idx, dist
+    if m > 96:
+        from scipy.spatial import cKDTree
+
+        d, j = cKDTree(q).query(p, k=kk + (1 if exclude_self else 0))
+        d, j = d.reshape(n, -1), j.reshape(n, -1)
+        if exclude_self:
+            d, j = d[:, 1:], j[:, 1:]
+    else:
+        diff = p[:, None, :] - q[None, :, :]
+        d2 = np.einsum("ijk,ijk->ij", diff, diff)
+        if exclude_self:
+            np.fill_diagonal(d2, np.inf)
+        j = np.argsort(d2, axis=1, kind="stable")[:, :kk]
+        d = np.sqrt(np.take_along_axis(d2, j, axis=1))
+    idx[:, :kk], dist[:, :kk] = j, d
+    return idx, dist
+
+
+def _obstacle_points(p, sim):
+    """Candidate obstacle points per robot: (n, c, 2) closest points of every obstacle."""
+    parts = []
+    if sim.points.shape[0]:
+        parts.append(np.broadcast_to(sim.points[None], (p.shape[0],) + sim.points.shape))
+    if sim.segments.shape[0]:
+        a = sim.segments[:, 0]
+        ab = sim.segments[:, 1] - a
+        ab2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12)
+        t = np.clip(np.einsum("ijk,jk->ij", p[:, None, :] - a[None], ab) / ab2, 0.0, 1.0)
+        parts.append(a[None] + t[:, :, None] * ab[None])
+    if sim.ball_position is not None:
+        parts.append(np.broadcast_to(sim.ball_position, (p.shape[0], 1, 2)))
+    if not parts:
+        return np.zeros((p.shape[0], 0, 2))
+    return np.concatenate(parts, axis=1)
+
+
+def build_observations(sim, features: np.ndarray, expert: np.ndarray | None) -> np.ndarray:
+    """Observation matrix (n_robots, obs_size) float32 from the measured snapshot."""
+    cfg, snap = sim.cfg, sim.snap
+    n_feat = features.shape[1]
+    out = np.zeros((cfg.n_robots, obs_size(cfg, n_feat)), dtype=np.float32)
+    alive = snap.alive
+    p = snap.positions
+    if p.shape[0] == 0:
+        return out
+    rows = np.empty((p.shape[0], out.shape[1]))
+    rows[:, 0:2] = p
+    rows[:, 2] = np.cos(snap.headings)
+    rows[:, 3] = np.sin(snap.headings)
+    rows[:, 4:6] = snap.velocities
+    rows[:, 6] = 1.0
+    c = 7
+    rows[:, c:c + n_feat] = features
+    c += n_feat
+    K, M = cfg.n_neighbours, cfg.n_obstacles
+    if K:
+        j, d = _k_nearest(p, p, K, exclude_self=True)
+        present = np.isfinite(d)
+        rel = np.where(present[..., None], p[j] - p[:, None, :], 0.0)
+        blk = np.concatenate([rel, present[..., None].astype(float)], axis=2)
+        rows[:, c:c + 3 * K] = blk.reshape(p.shape[0], -1)
+        c += 3 * K
+    if M:
+        cand = _obstacle_points(p, sim)
+        blk = np.zeros((p.shape[0], M, 3))
+        if cand.shape[1]:
+            rel = cand - p[:, None, :]
+            d2 = np.einsum("ijk,ijk->ij", rel, rel)
+            mm = min(M, cand.shape[1])
+            j = np.argsort(d2, axis=1, kind="stable")[:, :mm]
+            blk[:, :mm, :2] = np.take_along_axis(rel, j[..., None], axis=1)
+            blk[:, :mm, 2] = 1.0
+        rows[:, c:c + 3 * M] = blk.reshape(p.shape[0], -1)
+        c += 3 * M
+    if expert is not None:
+        rows[:, c:c + 2] = expert[alive]
+    out[alive] = rows
+    return out

@@ -1,0 +1,116 @@
+"""PettingZoo ``ParallelEnv`` adapter: one agent per robot (``robot_0`` ... ``robot_{n-1}``).
+
+* Action per agent: ``Box(-1, 1, (2,), float32)``, a planar velocity reference in the world frame,
+  scaled by ``max_speed`` (0.40 m/s); the norm is saturated at ``max_speed``. Agents missing from
+  the action dict get a zero reference; unknown agents, wrong shapes or NaN raise ``ValueError``.
+* Observation per agent: see :mod:`nsb_gym.envs.core.observe` (float32, fixed size).
+* Reward: the mission's shared team reward, the same for every agent.
+* ``state()``: every agent's observation, concatenated in agent order.
+* Lost robots (escort): by default an agent keeps its slot (``alive`` flag 0 in its observation,
+  its actions ignored), so the agent set is fixed; ``remove_failed=True`` terminates the agent at
+  the loss and re-adds it when the robot returns.
+* Truncation when ``duration`` simulated seconds have elapsed; missions never terminate early.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from pettingzoo import ParallelEnv
+
+from .base import RENDER_MODES, MissionEnvCore
+
+__all__ = ["NSBParallelEnv"]
+
+
+class NSBParallelEnv(MissionEnvCore, ParallelEnv):
+    """PettingZoo parallel environment of one NSB mission (see the mission module for details)."""
+
+    metadata = {"render_modes": list(RENDER_MODES), "render_fps": 10, "is_parallelizable": True}
+
+    def __init__(self, render_mode=None, **kwargs):
+        self._init_core(render_mode, kwargs)
+        self.metadata = dict(type(self).metadata, name=f"{self.scenario.name}_v0",
+                             render_fps=round(1.0 / self.config.dt))
+        self.possible_agents = [f"robot_{i}" for i in range(self.n_robots)]
+        self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        self.agents = []
+        obs_space = spaces.Box(-np.inf, np.inf, (self.obs_dim,), np.float32)
+        act_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self._obs_spaces = {a: obs_space for a in self.possible_agents}
+        self._act_spaces = {a: act_space for a in self.possible_agents}
+        self.state_space = spaces.Box(-np.inf, np.inf, (self.obs_dim * self.n_robots,), np.float32)
+        self._obs = np.zeros((self.n_robots, self.obs_dim), np.float32)
+
+    def observation_space(self, agent):
+        """The (shared) observation space of ``agent``."""
+        return self._obs_spaces[agent]
+
+    def action_space(self, agent):
+        """The (shared) action space of ``agent``."""
+        return self._act_spaces[agent]
+
+    def reset(self, seed=None, options=None):
+        """Rebuild the world; initial configuration drawn from ``seed``."""
+        if seed is not None or self._np_random_core is None:
+            self._np_random_core, _ = seeding.np_random(seed)
+        self.sim.reset(self._np_random_core)
+        self.agents = self._live_agents()
+        self._obs = self._obs_matrix()
+        info = self._info()
+        return self._obs_dict(), {a: dict(info, alive=bool(self.sim.alive[self._index[a]]))
+                                  for a in self.agents}
+
+    def _live_agents(self):
+        if self.config.remove_failed:
+            return [a for i, a in enumerate(self.possible_agents) if self.sim.alive[i]]
+        return list(self.possible_agents)
+
+    def _obs_dict(self):
+        return {a: self._obs[self._index[a]].copy() for a in self.agents}
+
+    def step(self, actions):
+        """Apply a dict agent -> action; returns obs, rewards, terminations, truncations, infos."""
+        if not self.agents:
+            raise RuntimeError("step() called with no live agents: call reset() first")
+        a = np.zeros((self.n_robots, 2))
+        for agent, act in actions.items():
+            i = self._index.get(agent)
+            if i is None or agent not in self.agents:
+                raise ValueError(f"actions: unknown or inactive agent {agent!r}; live agents: {self.agents}")
+            x = np.asarray(act, dtype=np.float64)
+            if x.shape != (2,):
+                raise ValueError(f"actions[{agent!r}]: expected shape (2,), got {x.shape}")
+            if not np.isfinite(x).all():
+                raise ValueError(f"actions[{agent!r}]: contains NaN or inf")
+            a[i] = x
+        before = self.agents
+        metrics = self.sim.step(a)
+        reward = self.scenario.reward(metrics)
+        self._obs = self._obs_matrix()
+        truncated = self.sim.truncated
+        live = set(self._live_agents())
+        info = self._info()
+        obs = {ag: self._obs[self._index[ag]].copy() for ag in before}
+        rewards = {ag: reward for ag in before}
+        terms = {ag: ag not in live for ag in before}
+        truncs = {ag: bool(truncated) for ag in before}
+        infos = {ag: dict(info, alive=bool(self.sim.alive[self._index[ag]])) for ag in before}
+        if truncated:
+            self.agents = []
+        else:
+            self.agents = [ag for ag in self.possible_agents if ag in live]
+        if self.render_mode == "human":
+            self.render()
+        return obs, rewards, terms, truncs, infos
+
+    def state(self) -> np.ndarray:
+        """Global state: all agents' observations concatenated (float32)."""
+        return self._obs.reshape(-1).copy()
+
+    def expert_actions(self, method: str = "nsb") -> dict:
+        """Expert action of every live agent: ``method`` in "nsb", "layered", "motor_schema",
+        from the measured positions with the mission's priorities and supervisor."""
+        a = self.sim.expert_actions(method).astype(np.float32)
+        return {ag: a[self._index[ag]] for ag in self.agents}

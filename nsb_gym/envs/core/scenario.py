@@ -1,0 +1,129 @@
+"""The small hook surface a mission implements; the simulation core owns the loop.
+
+A mission is a :class:`Scenario` subclass plus a frozen config dataclass. Hooks:
+
+* ``build(world, rng)``: add the mission's obstacles and ball to a fresh world, return the initial
+  robot positions (n, 2) m and headings (n,) rad;
+* ``events(sim)``: the mission schedule at ``sim.time`` (robot loss, pushes, formation switches);
+* ``stack(snap)``: the NSB task stack for the current state, highest priority first, with the
+  supervisor's choices (obstacle task only near an obstacle, closest first);
+* ``errors(snap)``: task errors by priority, as named scalars (the same names every step);
+* ``agent_features(snap)``: per-agent mission errors, (n_alive, k);
+* ``reward(metrics)`` and ``success(metrics)``: read the once-per-step :class:`StepMetrics`.
+
+The core derives the spaces, steps physics, computes the shared metrics once, builds observations
+and info, and renders.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["Scenario", "Snapshot", "StepMetrics"]
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """Typed state the controllers see (measured, i.e. with noise if enabled).
+
+    Attributes:
+        time: simulated time, s.
+        positions: (n_alive, 2) measured positions of the live robots, m.
+        headings: (n_alive,) measured headings, rad.
+        velocities: (n_alive, 2) velocities, m/s.
+        alive: (n_robots,) bool, which robots are in the arena.
+        ball: (2,) ball position m, or None.
+        ball_velocity: (2,) m/s, or None.
+    """
+
+    time: float
+    positions: np.ndarray
+    headings: np.ndarray
+    velocities: np.ndarray
+    alive: np.ndarray
+    ball: np.ndarray | None
+    ball_velocity: np.ndarray | None
+
+
+@dataclass(frozen=True)
+class StepMetrics:
+    """Per-step metrics, computed once after physics and read by reward, termination and info.
+
+    Attributes:
+        time: s.
+        errors: task error norms by priority, name -> float (units of each task).
+        new_contacts: contacts begun during this step.
+        collisions: cumulative contacts (robot-robot, robot-obstacle, robot-ball, robot-wall).
+        min_separation: smallest surface-to-surface gap between two robots or a robot and an
+            obstacle or the ball, m (negative while overlapping; walls excluded).
+        success: whether the mission's goal state holds.
+    """
+
+    time: float
+    errors: dict
+    new_contacts: int
+    collisions: int
+    min_separation: float
+    success: bool
+
+
+class Scenario(ABC):
+    """Base class of a mission; see the module docstring for the hooks."""
+
+    #: mission name, also the module name ``nsb_gym.envs.<name>_v0``
+    name = "scenario"
+    #: the mission's frozen config dataclass
+    config_cls = None
+    #: per-variant defaults applied before user kwargs
+    variant_defaults: dict = {}
+
+    def __init__(self, cfg):
+        self.cfg = cfg
+
+    # hooks ---------------------------------------------------------------------------------
+    @abstractmethod
+    def build(self, world, rng):
+        """Mission hook (see the module docstring)."""
+
+    def events(self, sim) -> None:
+        """Mission schedule; default: none."""
+
+    @abstractmethod
+    def stack(self, snap: Snapshot) -> list:
+        """Mission hook (see the module docstring)."""
+
+    @abstractmethod
+    def errors(self, snap: Snapshot) -> dict:
+        """Mission hook (see the module docstring)."""
+
+    @abstractmethod
+    def agent_features(self, snap: Snapshot) -> np.ndarray:
+        """Mission hook (see the module docstring)."""
+
+    #: number of per-agent mission features
+    n_features = 0
+
+    def reward(self, m: StepMetrics) -> float:
+        """Default shaping: priority-weighted task errors and a contact penalty.
+
+        ``r = -sum_k w_k e_k / s_k - contact_penalty * new_contacts`` with the weights
+        ``reward_weights`` (higher priority, larger weight) and scales ``error_scales``.
+        """
+        r = 0.0
+        for (name, e) in m.errors.items():
+            r -= self.reward_weights.get(name, 0.0) * e / self.error_scales.get(name, 1.0)
+        return float(r - self.cfg.contact_penalty * m.new_contacts)
+
+    reward_weights: dict = {}
+    error_scales: dict = {}
+
+    @abstractmethod
+    def success(self, m: StepMetrics) -> bool:
+        """Mission hook (see the module docstring)."""
+
+    def draw_extras(self) -> dict:
+        """Geometry for the renderer: {'target': (2,), 'slots': (n, 2), 'circle': (c, r)}."""
+        return {}

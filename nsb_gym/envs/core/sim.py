@@ -1,0 +1,213 @@
+"""The simulation core behind both APIs: one mission run (world, scenario, drive, metrics, expert).
+
+:class:`MissionSim` is not an environment API; :class:`~nsb_gym.envs.core.parallel.NSBParallelEnv`
+(PettingZoo) and :class:`~nsb_gym.envs.core.centralized.CentralizedEnv` (Gymnasium) are thin
+adapters over it, so both run exactly the same mission.
+
+Control loop of one step (period ``dt``, default 0.1 s):
+
+1. the action of each live robot is a planar velocity reference in [-1, 1]^2 scaled by
+   ``max_speed`` (world frame), norm-saturated at ``max_speed``;
+2. the command link: with ``packet_loss`` a robot keeps its previous command, ``command_delay``
+   holds commands back by whole steps, and ``command_period`` (e.g. the thesis' 0.12 s) sets when a
+   new command reaches the wheels, independently of the 0.1 s measurement period;
+3. the drive model turns the reference into (v, omega) with the point-offset heading controller of
+   :mod:`nsb_gym.controllers.unicycle` (from the *measured* heading, held during the period),
+   saturated at 0.40 m/s and 180 deg/s and optionally quantized; ``drive="holonomic"`` applies the
+   reference directly;
+4. ``n_substeps`` physics steps with those velocities imposed (heading integrated in closed form);
+5. the state is read back, the mission schedule runs, and :class:`StepMetrics` are computed once.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+
+from ...controllers import METHODS, combine, saturate
+from ...controllers.obstacle import _nearest_robots, closest_obstacles
+from ...controllers.unicycle import point_offset_control, quantize, saturate_unicycle
+from .scenario import Snapshot, StepMetrics
+from .world import World
+
+__all__ = ["MissionSim"]
+
+
+class MissionSim:
+    """One mission run. Created per environment; :meth:`reset` rebuilds the Pymunk space."""
+
+    def __init__(self, scenario):
+        self.scenario = scenario
+        self.cfg = scenario.cfg
+        self.n = self.cfg.n_robots
+        self.world = None
+        self.rng = np.random.default_rng()
+        self.time = 0.0
+        self.steps = 0
+
+    # ------------------------------------------------------------------ reset
+    def reset(self, rng: np.random.Generator):
+        """Fresh world from the config and ``rng`` (the env's only generator)."""
+        cfg = self.cfg
+        self.rng = rng
+        self.world = World(dt_physics=cfg.dt_physics, robot_radius=cfg.robot_radius)
+        self.world.add_walls(cfg.arena)
+        self.points, self.point_radius = np.zeros((0, 2)), 0.0
+        self.segments, self.segment_radius = np.zeros((0, 2, 2)), 0.005
+        self.ball_script = None  # callable t -> (2,) ball velocity, or None
+        pos, head = self.scenario.build(self, rng)
+        self.world.add_robots(pos, head)
+        self.time, self.steps = 0.0, 0
+        self.cmd_v = np.zeros(self.n)
+        self.cmd_w = np.zeros(self.n)
+        self.cmd_u = np.zeros((self.n, 2))
+        self.last_u = np.zeros((self.n, 2))
+        self.queue = deque([np.zeros((self.n, 2))] * self.cfg.command_delay)
+        self.next_cmd_time = 0.0
+        self.collisions_prev = 0
+        self._read()
+        self.scenario.events(self)
+        self.snap = self._snapshot()
+        self.metrics = self._metrics(0)
+        return self.snap
+
+    # obstacles, registered by the scenario's build() ---------------------------------------
+    def add_points(self, points, radius):
+        """Static round obstacles (k, 2) m of ``radius`` m; the NSB tasks see their centres."""
+        self.points = np.asarray(points, float).reshape(-1, 2)
+        self.point_radius = float(radius)
+        self.world.add_points(self.points, radius)
+
+    def add_segments(self, segments, radius=0.005):
+        """Static segment obstacles (k, 2, 2) m."""
+        self.segments = np.asarray(segments, float).reshape(-1, 2, 2)
+        self.segment_radius = float(radius)
+        self.world.add_segments(self.segments, radius)
+
+    # ------------------------------------------------------------------ state
+    def _read(self):
+        p, th, v, (bp, bv) = self.world.read()
+        self.true_positions, self.true_headings, self.velocities = p, th, v
+        self.ball_position, self.ball_velocity = bp, bv
+
+    def _snapshot(self) -> Snapshot:
+        cfg, p, th = self.cfg, self.true_positions, self.true_headings
+        if cfg.position_noise > 0:
+            p = p + self.rng.normal(0.0, cfg.position_noise, p.shape)
+        if cfg.heading_noise > 0:
+            th = th + self.rng.normal(0.0, cfg.heading_noise, th.shape)
+        return Snapshot(self.time, p, th, self.velocities, self.world.alive.copy(),
+                        self.ball_position, self.ball_velocity)
+
+    @property
+    def alive(self) -> np.ndarray:
+        """(n_robots,) bool: robots currently in the arena."""
+        return self.world.alive
+
+    # ------------------------------------------------------------------ expert
+    def expert_velocities(self, method: str = "nsb") -> np.ndarray:
+        """Expert planar velocities (n_alive, 2) m/s of ``method`` from the measured snapshot,
+        per-robot saturated at ``max_speed``."""
+        if method not in METHODS:
+            raise ValueError(f"method: unknown expert method {method!r}; expected one of {METHODS}")
+        snap = self.snap
+        if snap.positions.shape[0] == 0:
+            return np.zeros((0, 2))
+        v = combine(snap.positions, self.scenario.stack(snap), method)
+        return saturate(v, self.cfg.max_speed)
+
+    def expert_actions(self, method: str = "nsb") -> np.ndarray:
+        """Expert actions (n_robots, 2) in [-1, 1] (zeros for lost robots)."""
+        a = np.zeros((self.n, 2))
+        a[self.alive] = self.expert_velocities(method) / self.cfg.max_speed
+        return a
+
+    # ------------------------------------------------------------------ step
+    def step(self, actions: np.ndarray) -> StepMetrics:
+        """Advance one control period with ``actions`` (n_robots, 2) in [-1, 1] (validated)."""
+        cfg, w = self.cfg, self.world
+        u = saturate(np.clip(actions, -1.0, 1.0) * cfg.max_speed, cfg.max_speed)
+        if cfg.packet_loss > 0:
+            lost = self.rng.random(self.n) < cfg.packet_loss
+            u[lost] = self.last_u[lost]
+        self.last_u = u
+        if cfg.command_delay:
+            self.queue.append(u)
+            u = self.queue.popleft()
+        alive = w.alive
+        head = self.snap.headings  # measured heading, held over the period
+        period = cfg.command_period or cfg.dt
+        dtp = cfg.dt_physics
+        theta = self.true_headings.copy()
+        for k in range(cfg.n_substeps):
+            t = self.time + k * dtp
+            if t + 1e-9 >= self.next_cmd_time:
+                self._latch(u[alive], head)
+                self.next_cmd_time += period
+            if cfg.drive == "holonomic":
+                vel, vel_w = self.cmd_u[alive], np.zeros(theta.shape)
+            else:
+                vel_v, vel_w = self.cmd_v[alive], self.cmd_w[alive]
+                mid = theta + 0.5 * dtp * vel_w
+                vel = np.stack([vel_v * np.cos(mid), vel_v * np.sin(mid)], axis=1)
+            ball_v = self.ball_script(t) if self.ball_script is not None else None
+            w.step(vel, vel_w, ball_v)
+            theta = theta + dtp * vel_w
+        self.time = round(self.time + cfg.dt, 9)
+        self.steps += 1
+        self._read()
+        self.scenario.events(self)
+        self.snap = self._snapshot()
+        total = sum(w.contacts.values())
+        new = total - self.collisions_prev
+        self.collisions_prev = total
+        self.metrics = self._metrics(new)
+        return self.metrics
+
+    def _latch(self, u_alive, head):
+        """A new command reaches the wheels: store (v, omega) (unicycle) or the velocity (holonomic)."""
+        cfg, alive = self.cfg, self.world.alive
+        if cfg.drive == "holonomic":
+            self.cmd_u[alive] = u_alive
+            return
+        v, w = point_offset_control(u_alive, head, cfg.heading_offset)
+        v, w = saturate_unicycle(v, w, cfg.max_speed, cfg.max_turn_rate)
+        if cfg.wheel_quantization:
+            v, w = quantize(v, 0.008), quantize(w, np.deg2rad(9.0))
+        self.cmd_v[alive] = v
+        self.cmd_w[alive] = w
+
+    # ------------------------------------------------------------------ metrics
+    def min_separation(self) -> float:
+        """Smallest surface-to-surface gap (m) between two live robots or a robot and a point
+        obstacle, a segment obstacle or the ball; walls excluded; inf if there is nothing."""
+        p, r = self.true_positions, self.cfg.robot_radius
+        best = np.inf
+        if p.shape[0] == 0:
+            return best
+        if p.shape[0] > 1:
+            d, _ = _nearest_robots(p, np.inf)
+            best = min(best, float(d.min()) - 2 * r)
+        if self.points.shape[0]:
+            c = closest_obstacles(p, points=self.points, avoid_robots=False)
+            best = min(best, float(c.dist.min()) - r - self.point_radius)
+        if self.segments.shape[0]:
+            c = closest_obstacles(p, segments=self.segments, avoid_robots=False)
+            best = min(best, float(c.dist.min()) - r - self.segment_radius)
+        if self.ball_position is not None:
+            d = np.sqrt(((p - self.ball_position) ** 2).sum(1)).min()
+            best = min(best, float(d) - r - self.world.ball_radius)
+        return best
+
+    def _metrics(self, new_contacts: int) -> StepMetrics:
+        errors = self.scenario.errors(self.snap)
+        m = StepMetrics(self.time, errors, int(new_contacts), int(sum(self.world.contacts.values())),
+                        self.min_separation(), False)
+        ok = bool(self.scenario.success(m))
+        return StepMetrics(m.time, m.errors, m.new_contacts, m.collisions, m.min_separation, ok)
+
+    @property
+    def truncated(self) -> bool:
+        """True once ``duration`` of simulated time has elapsed."""
+        return self.steps >= self.cfg.max_steps

@@ -1,0 +1,124 @@
+r"""Mission 1: obstacle avoidance - barycenter - variance (thesis 4.4.2, Figs. 4.5-4.7).
+
+Description
+    A platoon of Khepera II robots moves its barycenter to a target while its per-axis variance
+    (its spread around the barycenter) tracks a desired value, the robots avoiding each other.
+
+Tasks, highest priority first (3.7)
+    1. :class:`~nsb_gym.controllers.ObstacleAvoidance` among the robots (and any point obstacles),
+       safe distance 0.12 m (the spacing the thesis observes when sigma_v,d = 0), lambda_o = 0.5;
+    2. :class:`~nsb_gym.controllers.Barycenter`, sigma_b,d = [0.80, 1.70] m, Lambda_b = 1;
+    3. :class:`~nsb_gym.controllers.AxisVariance` (4.7 in the plane, exact factor 2/n), Lambda_v = 1.
+
+Variants
+    ``"fixed"`` (default, Fig. 4.6): 6 robots, sigma_v,d = [0.0180, 0.0180] m^2 (180 cm^2), 40 s.
+    ``"schedule"`` (Fig. 4.7): 7 robots, sigma_v,d per axis 0.0300 m^2 for t < 30 s, 0 for
+    30-60 s (unreachable: the obstacle task keeps the robots 12 cm apart), 0.0500 m^2 after, 95 s.
+    The thesis gives the three levels and the 95 s length, not the switching times: 30 s and 60 s
+    are our choice. ``"hard"``: "fixed" with the realism options of :data:`REALISM_HARD`.
+
+Agent features (observation entries 7-10): barycenter error sigma_b,d - sigma_b (2, m) and
+variance error sigma_v,d - sigma_v (2, m^2), shared by all agents.
+
+Reward: ``-(|e_b| / 0.1 m + 0.5 |e_v| / 0.01 m^2) - contact_penalty * new contacts``.
+Success: |e_b| < 0.03 m and |e_v| < 0.003 m^2 per axis (checked every step; sets ``info["success"]``).
+Start: robots uniform in [0.2, 2.0] x [0.2, 1.2] m, 0.2 m apart, random headings.
+Arguments: every field of :class:`BarycenterVarianceConfig` (``n_robots``, ``variant``, ``duration``,
+gains, targets, ...) and of :class:`~nsb_gym.envs.core.config.GroundConfig`.
+Version history: v0, initial release.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ...controllers import AxisVariance, Barycenter, ObstacleAvoidance
+from ..core.config import GroundConfig
+from ..core.geometry import obstacle_violation, sample_positions
+from ..core.scenario import Scenario
+
+__all__ = ["BarycenterVarianceConfig", "BarycenterVarianceScenario"]
+
+
+@dataclass(frozen=True)
+class BarycenterVarianceConfig(GroundConfig):
+    """Mission 1 parameters (thesis defaults; m, m^2, s)."""
+
+    VARIANTS = ("fixed", "schedule", "hard")
+    barycenter: tuple = (0.80, 1.70)  # m, sigma_b,d
+    variance: tuple = (0.0180, 0.0180)  # m^2, sigma_v,d ("fixed")
+    schedule: tuple = ((0.0, 0.0300), (30.0, 0.0), (60.0, 0.0500))  # (start s, m^2 per axis)
+    safe_distance: float = 0.12  # m
+    gain_obstacle: float = 0.5
+    gain_barycenter: float = 1.0
+    gain_variance: float = 1.0
+    start_box: tuple = (0.2, 0.2, 2.0, 1.2)  # m
+    obstacles: tuple = ()  # extra point obstacles ((x, y), ...) m
+    success_barycenter: float = 0.03  # m
+    success_variance: float = 0.003  # m^2
+
+
+class BarycenterVarianceScenario(Scenario):
+    """Mission 1 hooks."""
+
+    name = "barycenter_variance"
+    config_cls = BarycenterVarianceConfig
+    variant_defaults = {"fixed": {}, "schedule": {"n_robots": 7, "duration": 95.0}, "hard": {}}
+    n_features = 4
+    reward_weights = {"barycenter": 1.0, "variance": 0.5}
+    error_scales = {"barycenter": 0.1, "variance": 0.01}
+
+    def __init__(self, cfg):
+        super().__init__(cfg)
+        self.obstacle = ObstacleAvoidance(points=np.asarray(cfg.obstacles, float).reshape(-1, 2),
+                                          safe_distance=cfg.safe_distance, gain=cfg.gain_obstacle)
+        self.barycenter = Barycenter(gain=cfg.gain_barycenter)
+        self.variance = AxisVariance(gain=cfg.gain_variance)
+        self.sigma_b = np.asarray(cfg.barycenter, float)
+
+    def build(self, sim, rng):
+        cfg = self.cfg
+        if cfg.obstacles:
+            sim.add_points(cfg.obstacles, radius=0.02)
+        box = cfg.start_box
+        if cfg.n_robots > 40:  # large platoons: widen the start box to keep the density
+            s = np.sqrt(cfg.n_robots / 40.0)
+            box = (box[0], box[1], box[0] + (box[2] - box[0]) * s, box[1] + (box[3] - box[1]) * s)
+        p = sample_positions(rng, cfg.n_robots, box, 0.2)
+        return p, rng.uniform(-np.pi, np.pi, cfg.n_robots)
+
+    def sigma_v(self, t: float) -> np.ndarray:
+        """Desired per-axis variance at time ``t`` (m^2)."""
+        if self.cfg.variant != "schedule":
+            return np.asarray(self.cfg.variance, float)
+        level = self.cfg.schedule[0][1]
+        for start, value in self.cfg.schedule:
+            if t >= start:
+                level = value
+        return np.array([level, level], float)
+
+    def stack(self, snap):
+        return [(self.obstacle, None), (self.barycenter, self.sigma_b),
+                (self.variance, self.sigma_v(snap.time))]
+
+    def _e(self, snap):
+        p = snap.positions
+        return self.sigma_b - self.barycenter.value(p), self.sigma_v(snap.time) - self.variance.value(p)
+
+    def errors(self, snap):
+        eb, ev = self._e(snap)
+        return {"obstacle": obstacle_violation(self.obstacle, snap.positions),
+                "barycenter": float(np.linalg.norm(eb)), "variance": float(np.linalg.norm(ev))}
+
+    def agent_features(self, snap):
+        eb, ev = self._e(snap)
+        return np.broadcast_to(np.concatenate([eb, ev]), (snap.positions.shape[0], 4))
+
+    def success(self, m):
+        return m.errors["barycenter"] < self.cfg.success_barycenter and \
+            m.errors["variance"] < self.cfg.success_variance * np.sqrt(2)
+
+    def draw_extras(self):
+        return {"target": self.sigma_b}
