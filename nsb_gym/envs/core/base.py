@@ -70,6 +70,13 @@ class MissionEnvCore:
         return self.sim.alive.copy()
 
     @property
+    def target_position(self) -> np.ndarray:
+        """(2,) position of the escorted target, m (escort mission only)."""
+        if not getattr(self.scenario, "has_target", False):
+            raise AttributeError(f"{self.scenario.name} has no target_position (escort only)")
+        return self.sim.ball_position.copy()
+
+    @property
     def dt(self) -> float:
         """Control period, s."""
         return self.config.dt

@@ -66,9 +66,8 @@ class MissionSim:
         self.queue = deque([np.zeros((self.n, 2))] * self.cfg.command_delay)
         self.next_cmd_time = 0.0
         self.collisions_prev = 0
-        self._read()
+        self.refresh()
         self.scenario.events(self)
-        self.snap = self._snapshot()
         self.metrics = self._metrics(0)
         return self.snap
 
@@ -86,6 +85,12 @@ class MissionSim:
         self.world.add_segments(self.segments, radius)
 
     # ------------------------------------------------------------------ state
+    def refresh(self):
+        """Read the world and take a new measured snapshot (after physics, or after an event
+        changed the world)."""
+        self._read()
+        self.snap = self._snapshot()
+
     def _read(self):
         p, th, v, (bp, bv) = self.world.read()
         self.true_positions, self.true_headings, self.velocities = p, th, v
@@ -156,9 +161,8 @@ class MissionSim:
             theta = theta + dtp * vel_w
         self.time = round(self.time + cfg.dt, 9)
         self.steps += 1
-        self._read()
+        self.refresh()
         self.scenario.events(self)
-        self.snap = self._snapshot()
         total = sum(w.contacts.values())
         new = total - self.collisions_prev
         self.collisions_prev = total

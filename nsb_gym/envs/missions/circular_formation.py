@@ -1,0 +1,152 @@
+r"""Mission 3: switching circular formation with a dynamic obstacle (thesis 4.4.4, Figs. 4.14-4.15).
+
+Description
+    Six robots start on a line, reach slots on a circle around the barycenter target, then, each
+    time the formation error falls below a threshold, every robot swaps with the diametrically
+    opposite slot; three swaps. The ball crosses the circle during the last swap. All robots
+    converge on the centre at each swap: the high-traffic test of the thesis.
+
+Tasks, highest priority first (same as mission 2, identity gains)
+    1. :class:`~nsb_gym.controllers.ObstacleAvoidance` (robots 0.16 m, ball 0.30 m), lambda_o = 1;
+    2. :class:`~nsb_gym.controllers.Barycenter`, sigma_b,d = [1.10, 1.10] m, Lambda_b = I2;
+    3. :class:`~nsb_gym.controllers.RigidFormation`, the slots of a regular polygon, Lambda_f = I.
+
+The thesis does not give the radius: we use 0.40 m (a 6-robot circle with 0.40 m between
+neighbours, clear of the 0.16 m safety distance, fitting the 2 m arena). Swap threshold: formation
+error norm below 0.05 m. A swap rolls the slot assignment by n // 2 (diametrically opposite for
+even n). The ball starts outside the circle and is pushed straight through it at 0.15 m/s when
+the last swap starts. Duration 100 s.
+
+Variants: ``"switching"`` (default), ``"hard"`` (with the realism options of :data:`REALISM_HARD`).
+
+Agent features (entries 7-11): barycenter error (2, m), own formation error (2, m), and the
+number of swaps done (1, count).
+
+Reward: ``-(|e_b| / 0.1 + 0.5 |e_f| / 0.3) + 1 per completed swap - contact_penalty * contacts``.
+Success: the three swaps done and |e_f| < 0.05 m.
+Version history: v0, initial release.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ...controllers import Barycenter, ObstacleAvoidance, RigidFormation
+from ..core.config import GroundConfig
+from ..core.geometry import line_offsets, obstacle_violation, polygon_offsets
+from ..core.scenario import Scenario
+
+__all__ = ["CircularFormationConfig", "CircularFormationScenario"]
+
+
+@dataclass(frozen=True)
+class CircularFormationConfig(GroundConfig):
+    """Mission 3 parameters (m, s)."""
+
+    VARIANTS = ("switching", "hard")
+    n_robots: int = 6
+    duration: float = 100.0
+    barycenter: tuple = (1.10, 1.10)  # m
+    radius: float = 0.40  # m (not given in the thesis)
+    n_swaps: int = 3
+    swap_threshold: float = 0.05  # m, formation error norm that triggers the next swap
+    safe_distance: float = 0.16  # m between robots
+    activation_range: float = 0.16  # m, robot rows become active (and start braking) below this
+    ball_safe_distance: float = 0.30  # m from the ball
+    gain_obstacle: float = 1.0
+    gain_barycenter: float = 1.0
+    gain_formation: float = 1.0
+    ball_speed: float = 0.15  # m/s
+    ball_push_duration: float = 12.0  # s
+    start_line: tuple = ((0.35, 0.35), 0.25)  # first robot (m) and spacing (m), along x
+    success_formation: float = 0.05  # m
+
+
+class CircularFormationScenario(Scenario):
+    """Mission 3 hooks."""
+
+    name = "circular_formation"
+    config_cls = CircularFormationConfig
+    variant_defaults = {"switching": {}, "hard": {}}
+    n_features = 5
+    reward_weights = {"obstacle": 1.0, "barycenter": 1.0, "formation": 0.5}
+    error_scales = {"obstacle": 0.05, "barycenter": 0.1, "formation": 0.3}
+
+    def __init__(self, cfg):
+        super().__init__(cfg)
+        self.obstacle = ObstacleAvoidance(safe_distance=cfg.ball_safe_distance,
+                                          robot_safe_distance=cfg.safe_distance,
+                                          robot_activation_range=cfg.activation_range,
+                                          gain=cfg.gain_obstacle)
+        self.barycenter = Barycenter(gain=cfg.gain_barycenter)
+        self.formation = RigidFormation(gain=cfg.gain_formation)
+        self.sigma_b = np.asarray(cfg.barycenter, float)
+        self.slots = polygon_offsets(cfg.n_robots, cfg.radius)
+
+    def build(self, sim, rng):
+        cfg = self.cfg
+        self.swaps, self.swap_times, self._done_bonus = 0, [], 0
+        (x0, y0), step = cfg.start_line
+        p = np.array([x0, y0]) + line_offsets(cfg.n_robots, step, 0.0) + (cfg.n_robots - 1) / 2 * step * np.array([1, 0])
+        p = p + rng.normal(0.0, 0.01, p.shape)
+        self._ball_home = self.sigma_b + np.array([-cfg.radius - 0.45, 0.05])
+        sim.world.add_ball(self._ball_home)
+        self._ball_t0 = None
+        v = np.array([cfg.ball_speed, 0.0])
+        sim.ball_script = lambda t: v if (self._ball_t0 is not None and
+                                          self._ball_t0 <= t < self._ball_t0 + cfg.ball_push_duration) else None
+        return p, rng.uniform(-np.pi, np.pi, cfg.n_robots)
+
+    def assignment(self) -> np.ndarray:
+        """Current slot offsets (n, 2) of every robot (rolled by n // 2 per swap)."""
+        return np.roll(self.slots, self.swaps * (self.cfg.n_robots // 2), axis=0)
+
+    def events(self, sim):
+        if self.swaps >= self.cfg.n_swaps:
+            return
+        p = sim.snap.positions
+        ef = self.assignment() - (p - p.mean(0))
+        if np.linalg.norm(ef) < self.cfg.swap_threshold:
+            self.swaps += 1
+            self.swap_times.append(sim.time)
+            if self.swaps == self.cfg.n_swaps:
+                self._ball_t0 = sim.time
+
+    def _update_obstacles(self, snap):
+        self.obstacle.set_obstacles(points=snap.ball[None])
+
+    def stack(self, snap):
+        self._update_obstacles(snap)
+        return [(self.obstacle, None), (self.barycenter, self.sigma_b),
+                (self.formation, self.assignment().reshape(-1))]
+
+    def _e(self, snap):
+        p = snap.positions
+        return self.sigma_b - p.mean(0), self.assignment() - (p - p.mean(0))
+
+    def errors(self, snap):
+        self._update_obstacles(snap)
+        eb, ef = self._e(snap)
+        return {"obstacle": obstacle_violation(self.obstacle, snap.positions),
+                "barycenter": float(np.linalg.norm(eb)), "formation": float(np.linalg.norm(ef)),
+                "swaps_left": float(self.cfg.n_swaps - self.swaps)}
+
+    def agent_features(self, snap):
+        eb, ef = self._e(snap)
+        n = ef.shape[0]
+        return np.concatenate([np.broadcast_to(eb, (n, 2)), ef, np.full((n, 1), self.swaps)], axis=1)
+
+    def reward(self, m):
+        r = super().reward(m)
+        bonus = self.swaps - self._done_bonus
+        self._done_bonus = self.swaps
+        return r + float(bonus)
+
+    def success(self, m):
+        return self.swaps >= self.cfg.n_swaps and m.errors["formation"] < self.cfg.success_formation
+
+    def draw_extras(self):
+        return {"target": self.sigma_b, "slots": self.sigma_b + self.assignment(),
+                "circle": (self.sigma_b, self.cfg.radius)}

@@ -1,0 +1,173 @@
+r"""Mission 4: escort / entrapment of a target (thesis 4.1.6, 4.4.5, Figs. 4.16-4.20).
+
+Description
+    Six robots surround a target (the ball) at the vertices of a regular polygon, with no slot
+    assigned in advance (order by angle around the target), guaranteeing an escape window
+    l = 0.40 m. The circle radius follows the number of robots in the arena,
+    r = l / (2 sin(pi / n)) (4.22): 0.40 m for n = 6, 0.34 m for n = 5.
+
+Tasks, highest priority first
+    1. :class:`~nsb_gym.controllers.ObstacleAvoidance`: robots and the target, safe distance 0.20 m;
+    2. :class:`~nsb_gym.controllers.Barycenter` = target position, with the target velocity as
+       feed-forward;
+    3. :class:`~nsb_gym.controllers.Circle` around the target, sigma_d = r^2 / 2;
+    4. :class:`~nsb_gym.controllers.Perimeter` around the target, sigma_d = n l (4.23; true
+       perimeter, see the erratum in its docstring).
+
+Variants
+    ``"thesis"`` (default): at t = 13 s robot ``lost_robot`` is taken out of the arena (a failure),
+    at t = 17 s it is put back 0.8 m from the target, and at t = 23 s and 28 s the target is pushed
+    (0.20 m/s and 0.18 m/s, then it rolls to rest). ``"static"``: no events.
+    ``"hard"``: "thesis" with the realism options of :data:`REALISM_HARD`.
+    A lost robot keeps its agent (``alive`` = 0, actions ignored) unless ``remove_failed=True``.
+
+Agent features (entries 7-10): barycenter error (2, m), the agent's circle error r - |p_i - c|
+(1, m) and the perimeter error n l - sigma_p (1, m).
+
+Reward: ``-(|e_b| / 0.1 + 0.5 max_i |e_c,i| / 0.1 + 0.25 |e_p| / 0.4) - contact_penalty * contacts``.
+Success: every robot within 0.03 m of the radius and every side within 0.05 m of l.
+``target_position`` (2,) m is exposed on the unwrapped env.
+Version history: v0, initial release.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ...controllers import Barycenter, Circle, ObstacleAvoidance, Perimeter
+from ..core.config import GroundConfig
+from ..core.geometry import obstacle_violation, sample_positions
+from ..core.scenario import Scenario
+
+__all__ = ["EscortConfig", "EscortScenario", "escort_radius"]
+
+
+def escort_radius(window: float, n: int) -> float:
+    """Circle radius r = l / (2 sin(pi / n)) (4.22) for escape window ``l`` m and ``n`` robots."""
+    return float(window / (2.0 * np.sin(np.pi / n)))
+
+
+@dataclass(frozen=True)
+class EscortConfig(GroundConfig):
+    """Mission 4 parameters (thesis defaults; m, s)."""
+
+    VARIANTS = ("thesis", "static", "hard")
+    n_robots: int = 6
+    duration: float = 40.0
+    window: float = 0.40  # m, escape window l
+    safe_distance: float = 0.20  # m
+    target_start: tuple = (1.10, 1.10)  # m
+    gain_obstacle: float = 1.0
+    gain_barycenter: float = 1.0
+    gain_circle: float = 1.0
+    gain_perimeter: float = 1.0
+    lost_robot: int = 0
+    loss_time: float | None = 13.0  # s
+    return_time: float | None = 17.0  # s
+    return_distance: float = 0.8  # m from the target
+    pushes: tuple = ((23.0, (0.20, 0.0)), (28.0, (-0.06, 0.17)))  # (time s, velocity m/s)
+    start_box: tuple = (0.3, 0.3, 1.9, 1.9)  # m
+    success_radius: float = 0.03  # m
+    success_side: float = 0.05  # m
+
+
+class EscortScenario(Scenario):
+    """Mission 4 hooks."""
+
+    name = "escort"
+    config_cls = EscortConfig
+    variant_defaults = {"thesis": {}, "hard": {},
+                        "static": {"loss_time": None, "return_time": None, "pushes": ()}}
+    n_features = 4
+    has_target = True
+    reward_weights = {"obstacle": 1.0, "barycenter": 1.0, "circle": 0.5, "perimeter": 0.25}
+    error_scales = {"obstacle": 0.05, "barycenter": 0.1, "circle": 0.1, "perimeter": 0.4}
+
+    def __init__(self, cfg):
+        super().__init__(cfg)
+        if not 0 <= cfg.lost_robot < cfg.n_robots:
+            raise ValueError(f"lost_robot: expected an index in [0, {cfg.n_robots}), got {cfg.lost_robot}")
+        self.obstacle = ObstacleAvoidance(safe_distance=cfg.safe_distance, gain=cfg.gain_obstacle)
+        self.barycenter = Barycenter(gain=cfg.gain_barycenter)
+        self.circle = Circle(cfg.target_start, gain=cfg.gain_circle)
+        self.perimeter = Perimeter(cfg.target_start, gain=cfg.gain_perimeter)
+
+    def build(self, sim, rng):
+        cfg = self.cfg
+        sim.world.add_ball(cfg.target_start)
+        self._events_done = set()
+        p = sample_positions(rng, cfg.n_robots, cfg.start_box, 0.25, avoid=[cfg.target_start],
+                             avoid_dist=0.3)
+        return p, rng.uniform(-np.pi, np.pi, cfg.n_robots)
+
+    def events(self, sim):
+        cfg, t = self.cfg, sim.time
+        changed = False
+        if cfg.loss_time is not None and t >= cfg.loss_time and "loss" not in self._events_done:
+            self._events_done.add("loss")
+            sim.world.remove_robot(cfg.lost_robot)
+            changed = True
+        if cfg.return_time is not None and t >= cfg.return_time and "return" not in self._events_done:
+            self._events_done.add("return")
+            c = sim.ball_position
+            q = c + cfg.return_distance * np.array([np.cos(0.3), np.sin(0.3)])
+            sim.world.restore_robot(cfg.lost_robot, q, np.pi + 0.3)
+            changed = True
+        for k, (tp, vel) in enumerate(cfg.pushes):
+            if t >= tp and ("push", k) not in self._events_done:
+                self._events_done.add(("push", k))
+                sim.world.push_ball(vel)
+        if changed:
+            sim.refresh()
+
+    def radius(self, n_active: int) -> float:
+        """Desired circle radius for ``n_active`` robots (4.22)."""
+        return escort_radius(self.cfg.window, max(n_active, 2))
+
+    def _update(self, snap):
+        c = snap.ball
+        self.circle.center = c
+        self.perimeter.target = c
+        self.obstacle.set_obstacles(points=c[None])
+        return c
+
+    def stack(self, snap):
+        c = self._update(snap)
+        n = snap.positions.shape[0]
+        r = self.radius(n)
+        return [(self.obstacle, None), (self.barycenter, c, snap.ball_velocity),
+                (self.circle, Circle.sigma_d_for_radius(r, n)),
+                (self.perimeter, Perimeter.sigma_d_for_window(self.cfg.window, n))]
+
+    def _e(self, snap):
+        c = self._update(snap)
+        p = snap.positions
+        n = p.shape[0]
+        ec = self.radius(n) - np.hypot(*(p - c).T)
+        ep = n * self.cfg.window - self.perimeter.value(p)[0]
+        return c - p.mean(0), ec, ep
+
+    def side_lengths(self, p, c) -> np.ndarray:
+        """Polygon side lengths (n,) m with the robots ordered by angle around ``c``."""
+        q = p[np.argsort(np.arctan2(*(p - c).T[::-1]))]
+        return np.hypot(*(q - np.roll(q, 1, axis=0)).T)
+
+    def errors(self, snap):
+        eb, ec, ep = self._e(snap)
+        sides = self.side_lengths(snap.positions, snap.ball)
+        return {"obstacle": obstacle_violation(self.obstacle, snap.positions),
+                "barycenter": float(np.linalg.norm(eb)), "circle": float(np.abs(ec).max()),
+                "perimeter": float(abs(ep)), "sides": float(np.abs(sides - self.cfg.window).max())}
+
+    def agent_features(self, snap):
+        eb, ec, ep = self._e(snap)
+        n = ec.shape[0]
+        return np.concatenate([np.broadcast_to(eb, (n, 2)), ec[:, None], np.full((n, 1), ep)], axis=1)
+
+    def success(self, m):
+        return m.errors["circle"] < self.cfg.success_radius and m.errors["sides"] < self.cfg.success_side
+
+    def draw_extras(self):
+        return {"target": self.circle.center, "circle": (self.circle.center, None)}

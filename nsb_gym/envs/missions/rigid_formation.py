@@ -1,0 +1,154 @@
+r"""Mission 2: obstacle avoidance - barycenter - rigid formation (thesis 4.4.3, Figs. 4.8-4.13).
+
+Description
+    The robots move their barycenter to a target and take places in a line around it.
+
+Tasks, highest priority first
+    1. :class:`~nsb_gym.controllers.ObstacleAvoidance` (robots, segments, ball), lambda_o;
+    2. :class:`~nsb_gym.controllers.Barycenter`, Lambda_b = I2;
+    3. :class:`~nsb_gym.controllers.RigidFormation` (offsets of a line), Lambda_f.
+
+Variants
+    ``"open"`` (default, Fig. 4.9): 5 robots from a random start, sigma_b,d = [0.60, 0.70] m, a
+    line rotated -25 deg with 0.30 m spacing; at t = 50 s the robots invert their places in the
+    line (robot i takes the slot of robot n-1-i), barycenter unchanged. Lambda_f = I10,
+    lambda_o = 0.5, safe distance 0.16 m; 100 s.
+    ``"static_obstacles"`` (Figs. 4.10-4.11): the same with two segment obstacles on the way
+    (their coordinates are not printed in the thesis; ours put them between the start box and the
+    line).
+    ``"dynamic_obstacle"`` (Figs. 4.12-4.13): 6 robots start in a line rotated 65 deg, spacing
+    0.30 m, sigma_b,d = [0.75, 0.90] m, and hold it while the ball, pushed along a straight
+    scripted path at 0.15 m/s from t = 3 s, crosses the formation. Safe distance 0.20 m between
+    robots and 0.35 m from the ball; Lambda_f = 2 I12, lambda_o = 1; 40 s.
+    ``"hard"``: "open" with the realism options of :data:`REALISM_HARD`.
+
+Agent features (entries 7-10): barycenter error (2, m, shared) and the agent's own formation
+error, its slot offset minus its offset from the barycenter (2, m).
+
+Reward: ``-(|e_b| / 0.1 + 0.5 |e_f| / 0.3) - contact_penalty * new contacts``.
+Success: |e_b| < 0.03 m and |e_f| < 0.05 m.
+Version history: v0, initial release.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ...controllers import Barycenter, ObstacleAvoidance, RigidFormation
+from ..core.config import GroundConfig
+from ..core.geometry import line_offsets, obstacle_violation, sample_positions
+from ..core.scenario import Scenario
+
+__all__ = ["RigidFormationConfig", "RigidFormationScenario"]
+
+
+@dataclass(frozen=True)
+class RigidFormationConfig(GroundConfig):
+    """Mission 2 parameters (thesis defaults; m, rad, s)."""
+
+    VARIANTS = ("open", "static_obstacles", "dynamic_obstacle", "hard")
+    n_robots: int = 5
+    duration: float = 100.0
+    barycenter: tuple = (0.60, 0.70)  # m
+    line_angle: float = float(np.deg2rad(-25.0))  # rad
+    spacing: float = 0.30  # m
+    switch_time: float | None = 50.0  # s, places inverted; None: never
+    safe_distance: float = 0.16  # m, from robots and obstacles
+    ball_safe_distance: float = 0.35  # m, from the ball ("dynamic_obstacle")
+    gain_obstacle: float = 0.5
+    gain_barycenter: float = 1.0
+    gain_formation: float = 1.0
+    start_box: tuple = (1.1, 1.2, 2.0, 2.0)  # m, random start ("open", "static_obstacles")
+    segments: tuple = ()  # ((a, b), ...) m segment obstacles
+    ball_start: tuple = (-0.05, 1.30)  # m ("dynamic_obstacle")
+    ball_velocity: tuple = (0.15, -0.07)  # m/s, scripted push
+    ball_push_time: tuple = (3.0, 15.0)  # s, start and end of the push
+    success_barycenter: float = 0.03  # m
+    success_formation: float = 0.05  # m
+
+
+_SEGMENTS_B = (((0.70, 1.15), (1.15, 1.15)), ((1.45, 0.55), (1.45, 1.00)))
+
+
+class RigidFormationScenario(Scenario):
+    """Mission 2 hooks."""
+
+    name = "rigid_formation"
+    config_cls = RigidFormationConfig
+    variant_defaults = {
+        "open": {},
+        "hard": {},
+        "static_obstacles": {"segments": _SEGMENTS_B},
+        "dynamic_obstacle": {"n_robots": 6, "duration": 40.0, "barycenter": (0.75, 0.90),
+                             "line_angle": float(np.deg2rad(65.0)), "safe_distance": 0.20,
+                             "gain_obstacle": 1.0, "gain_formation": 2.0, "switch_time": None},
+    }
+    n_features = 4
+    reward_weights = {"obstacle": 1.0, "barycenter": 1.0, "formation": 0.5}
+    error_scales = {"obstacle": 0.05, "barycenter": 0.1, "formation": 0.3}
+
+    def __init__(self, cfg):
+        super().__init__(cfg)
+        dyn = cfg.variant == "dynamic_obstacle"
+        self.obstacle = ObstacleAvoidance(
+            segments=np.asarray(cfg.segments, float).reshape(-1, 2, 2),
+            safe_distance=cfg.ball_safe_distance if dyn else cfg.safe_distance,
+            robot_safe_distance=cfg.safe_distance, gain=cfg.gain_obstacle)
+        self.barycenter = Barycenter(gain=cfg.gain_barycenter)
+        self.formation = RigidFormation(gain=cfg.gain_formation)
+        self.sigma_b = np.asarray(cfg.barycenter, float)
+        self.line = line_offsets(cfg.n_robots, cfg.spacing, cfg.line_angle)
+
+    def build(self, sim, rng):
+        cfg = self.cfg
+        if cfg.segments:
+            sim.add_segments(cfg.segments)
+        if cfg.variant == "dynamic_obstacle":
+            sim.world.add_ball(cfg.ball_start)
+            v = np.asarray(cfg.ball_velocity, float)
+            t0, t1 = cfg.ball_push_time
+            sim.ball_script = lambda t: v if t0 <= t < t1 else None
+            p = self.sigma_b + self.line
+            return p, np.full(cfg.n_robots, cfg.line_angle + np.pi / 2)
+        p = sample_positions(rng, cfg.n_robots, cfg.start_box, 0.2)
+        return p, rng.uniform(-np.pi, np.pi, cfg.n_robots)
+
+    def offsets(self, t: float, alive) -> np.ndarray:
+        """Desired offsets (n_alive, 2) at time ``t`` (inverted after ``switch_time``)."""
+        off = self.line
+        if self.cfg.switch_time is not None and t >= self.cfg.switch_time:
+            off = off[::-1]
+        return off[alive]
+
+    def _update_obstacles(self, snap):
+        if snap.ball is not None:
+            self.obstacle.set_obstacles(points=snap.ball[None], segments=self.obstacle._segments)
+
+    def stack(self, snap):
+        self._update_obstacles(snap)
+        return [(self.obstacle, None), (self.barycenter, self.sigma_b),
+                (self.formation, self.offsets(snap.time, snap.alive).reshape(-1))]
+
+    def _e(self, snap):
+        p = snap.positions
+        ef = self.offsets(snap.time, snap.alive) - (p - p.mean(0))
+        return self.sigma_b - p.mean(0), ef
+
+    def errors(self, snap):
+        self._update_obstacles(snap)
+        eb, ef = self._e(snap)
+        return {"obstacle": obstacle_violation(self.obstacle, snap.positions),
+                "barycenter": float(np.linalg.norm(eb)), "formation": float(np.linalg.norm(ef))}
+
+    def agent_features(self, snap):
+        eb, ef = self._e(snap)
+        return np.concatenate([np.broadcast_to(eb, ef.shape), ef], axis=1)
+
+    def success(self, m):
+        return m.errors["barycenter"] < self.cfg.success_barycenter and \
+            m.errors["formation"] < self.cfg.success_formation
+
+    def draw_extras(self):
+        return {"target": self.sigma_b, "slots": self.sigma_b + self.line}

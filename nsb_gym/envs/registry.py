@@ -1,0 +1,38 @@
+"""The one registry of nsb_gym missions: name -> (module, Gymnasium id).
+
+Everything that iterates over missions (Gymnasium registration, tests, benchmarks, the CLI) reads
+this dict; adding a mission is one line here plus its module.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+__all__ = ["MISSIONS", "GYM_IDS", "load", "register_all"]
+
+#: mission name -> Gymnasium id (the module is ``nsb_gym.envs.<name>_v0``)
+MISSIONS = {
+    "barycenter_variance": "nsb_gym/BarycenterVariance-v0",
+    "rigid_formation": "nsb_gym/RigidFormation-v0",
+    "circular_formation": "nsb_gym/CircularFormation-v0",
+    "escort": "nsb_gym/Escort-v0",
+}
+GYM_IDS = {v: k for k, v in MISSIONS.items()}
+
+
+def load(name: str):
+    """The ``<name>_v0`` module of mission ``name``."""
+    if name not in MISSIONS:
+        raise ValueError(f"unknown mission {name!r}; expected one of {sorted(MISSIONS)}")
+    return importlib.import_module(f"nsb_gym.envs.{name}_v0")
+
+
+def register_all() -> None:
+    """Register the centralized Gymnasium ids (idempotent), with ``max_episode_steps`` from the
+    default variant's duration so ``TimeLimit`` sets ``truncated``."""
+    import gymnasium
+
+    for name, gid in MISSIONS.items():
+        if gid in gymnasium.registry:
+            continue
+        gymnasium.register(id=gid, entry_point=f"nsb_gym.envs.{name}_v0:GymEnv")
