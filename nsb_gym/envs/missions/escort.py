@@ -62,7 +62,7 @@ class EscortConfig(GroundConfig):
     gain_obstacle: float = 1.0
     gain_barycenter: float = 1.0
     gain_circle: float = 1.0
-    gain_perimeter: float = 1.0
+    gain_perimeter: float = 5.0  # not printed in the thesis; 1 converges too slowly (true perimeter)
     lost_robot: int = 0
     loss_time: float | None = 13.0  # s
     return_time: float | None = 17.0  # s

@@ -1,0 +1,150 @@
+"""Run a mission with an expert, record it, and plot it like the thesis' figures.
+
+``run_expert`` returns a :class:`Trace` (times, positions, task errors); ``plot_trace`` draws
+(a) the paths, (b) sigma_b against sigma_b,d, (c) the mission's next task values (variance against
+sigma_v,d, or per-robot formation / circle error norms) and (d) every task error norm over time;
+``demo`` writes the GIF and the PNG. Needs the ``render`` extra (pygame, matplotlib, imageio).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .envs.registry import load
+
+__all__ = ["Trace", "run_expert", "plot_trace", "demo"]
+
+
+@dataclass
+class Trace:
+    """What a demo run records each control step (positions: list of (n_active, 2) m)."""
+
+    times: list = field(default_factory=list)
+    positions: list = field(default_factory=list)
+    errors: list = field(default_factory=list)
+    barycenter_desired: list = field(default_factory=list)
+    extra: list = field(default_factory=list)
+    frames: list = field(default_factory=list)
+    info: dict = field(default_factory=dict)
+
+
+def _extra(env, snap):
+    sc = env.scenario
+    if hasattr(sc, "sigma_v"):
+        return {"sigma_v": sc.variance.value(snap.positions), "sigma_v_d": sc.sigma_v(snap.time)}
+    if hasattr(sc, "_e"):
+        out = sc._e(snap)
+        if len(out) >= 2 and np.ndim(out[1]) == 2:
+            return {"per_robot": np.linalg.norm(out[1], axis=1)}
+        if len(out) >= 2:
+            return {"per_robot": np.abs(out[1])}
+    return {}
+
+
+def run_expert(mission: str, variant: str | None = None, method: str = "nsb", seed: int = 0,
+               record_every: int = 2, progress: bool = True, **kwargs) -> Trace:
+    """Run ``method`` on ``mission`` for its whole duration; frames every ``record_every`` steps."""
+    mod = load(mission)
+    if variant:
+        kwargs["variant"] = variant
+    env = mod.parallel_env(render_mode="rgb_array" if record_every else None, **kwargs)
+    env.reset(seed=seed)
+    tr = Trace()
+    steps = env.config.max_steps
+    bar = None
+    if progress:
+        try:
+            from tqdm import tqdm
+
+            bar = tqdm(total=steps, desc=f"{mission} ({env.config.variant}, {method})", unit="step")
+        except ImportError:  # pragma: no cover
+            bar = None
+    k = 0
+    while env.agents:
+        _, _, _, _, infos = env.step(env.expert_actions(method))
+        info = next(iter(infos.values()))
+        snap = env.sim.snap
+        tr.times.append(env.sim_time)
+        tr.positions.append(env.positions)
+        tr.errors.append(dict(info["task_errors"]))
+        sb = getattr(env.scenario, "sigma_b", None)
+        tr.barycenter_desired.append(np.array(sb if sb is not None else snap.ball, float))
+        tr.extra.append(_extra(env, snap))
+        if record_every and k % record_every == 0:
+            tr.frames.append(env.render())
+        tr.info = info
+        k += 1
+        if bar is not None:
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    env.close()
+    return tr
+
+
+def plot_trace(tr: Trace, path: str, title: str = ""):
+    """Thesis-style figure of a :class:`Trace` saved to ``path`` (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = np.asarray(tr.times)
+    fig, ax = plt.subplots(2, 2, figsize=(10, 8))
+    n = max(len(p) for p in tr.positions)
+    for i in range(n):
+        pts = np.array([p[i] if i < len(p) else [np.nan, np.nan] for p in tr.positions])
+        ax[0, 0].plot(pts[:, 0], pts[:, 1], lw=0.8)
+        ax[0, 0].plot(*pts[0], "o", color="0.6")
+        ax[0, 0].plot(*pts[-1], "ko")
+    bary = np.array([p.mean(0) for p in tr.positions])
+    ax[0, 0].plot(bary[:, 0], bary[:, 1], "k-", lw=2, label="barycenter")
+    ax[0, 0].set(xlabel="x [m]", ylabel="y [m]", title="a) paths", aspect="equal")
+    bd = np.array(tr.barycenter_desired)
+    for k, c in enumerate("br"):
+        ax[0, 1].plot(t, bary[:, k], c, label=f"sigma_b,{'xy'[k]}")
+        ax[0, 1].plot(t, bd[:, k], c + "--", label=f"sigma_b,d,{'xy'[k]}")
+    ax[0, 1].set(xlabel="t [s]", ylabel="[m]", title="b) barycenter")
+    ax[0, 1].legend(fontsize=7)
+    if tr.extra and "sigma_v" in tr.extra[0]:
+        sv = np.array([e["sigma_v"] for e in tr.extra])
+        svd = np.array([e["sigma_v_d"] for e in tr.extra])
+        for k, c in enumerate("br"):
+            ax[1, 0].plot(t, sv[:, k], c, label=f"sigma_v,{'xy'[k]}")
+            ax[1, 0].plot(t, svd[:, k], c + "--", label=f"sigma_v,d,{'xy'[k]}")
+        ax[1, 0].set(xlabel="t [s]", ylabel="[m^2]", title="c) variance")
+        ax[1, 0].legend(fontsize=7)
+    elif tr.extra and "per_robot" in tr.extra[0]:
+        m = max(len(e["per_robot"]) for e in tr.extra)
+        pr = np.array([np.pad(e["per_robot"], (0, m - len(e["per_robot"])), constant_values=np.nan)
+                       for e in tr.extra])
+        ax[1, 0].plot(t, pr, lw=0.8)
+        ax[1, 0].set(xlabel="t [s]", ylabel="[m]", title="c) per-robot error norms")
+    for name in tr.errors[0]:
+        ax[1, 1].plot(t, [e[name] for e in tr.errors], label=name)
+    ax[1, 1].set(xlabel="t [s]", title="d) task errors by priority")
+    ax[1, 1].legend(fontsize=7)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def demo(mission: str, variant: str | None = None, out: str = "demo_out", method: str = "nsb",
+         seed: int = 0, fps: int = 10) -> dict:
+    """Run the expert on ``mission`` and write ``<out>/<mission>_<variant>.gif`` and ``.png``."""
+    import imageio.v2 as imageio
+
+    os.makedirs(out, exist_ok=True)
+    tr = run_expert(mission, variant, method=method, seed=seed)
+    name = f"{mission}_{variant or 'default'}_{method}"
+    gif = os.path.join(out, name + ".gif")
+    png = os.path.join(out, name + ".png")
+    imageio.mimsave(gif, tr.frames, duration=1000.0 * 2 / fps, loop=0)  # ms per frame (every 2nd step)
+    plot_trace(tr, png, title=f"{mission} ({variant or 'default'}), {method}")
+    final = {k: round(v, 4) for k, v in tr.errors[-1].items()}
+    return {"gif": gif, "figure": png, "final_errors": final, "collisions": tr.info["collisions"],
+            "success": tr.info["success"]}

@@ -1,0 +1,107 @@
+"""Pygame renderer (metres to pixels lives here only); deterministic frames.
+
+Draws the arena, static obstacles, the ball, each robot with its heading and safety circle, the
+barycenter and its target, formation slots or the circle. ``rgb_array`` frames are (H, W, 3)
+uint8; ``human`` opens a window (offscreen with ``SDL_VIDEODRIVER=dummy``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["Renderer"]
+
+_BG, _WALL, _OBST = (250, 250, 247), (60, 60, 60), (40, 90, 200)
+_ROBOT, _LOST, _BALL = (220, 120, 30), (170, 170, 170), (190, 210, 40)
+_TARGET, _BARY, _SLOT = (210, 30, 30), (20, 20, 20), (120, 160, 120)
+
+
+def _pygame():
+    try:
+        import pygame
+    except ImportError as exc:  # pragma: no cover - depends on the install
+        raise ImportError("rendering needs pygame: pip install 'nsb-gym[render]'") from exc
+    return pygame
+
+
+class Renderer:
+    """Draw a :class:`~nsb_gym.envs.core.sim.MissionSim` with pygame.
+
+    Args:
+        arena: (xmin, ymin, xmax, ymax) m.
+        human: open a window and show frames at ``fps``.
+        size: frame width in pixels (height follows the arena's aspect ratio).
+    """
+
+    def __init__(self, arena, human=False, fps=10, size=480):
+        pg = _pygame()
+        self.pg = pg
+        self.arena = tuple(map(float, arena))
+        w = self.arena[2] - self.arena[0]
+        h = self.arena[3] - self.arena[1]
+        self.scale = size / w
+        self.size = (int(size), int(round(h * self.scale)))
+        self.human = human
+        self.fps = fps
+        if human:
+            pg.display.init()
+            self.screen = pg.display.set_mode(self.size)
+            self.clock = pg.time.Clock()
+        self.surface = pg.Surface(self.size)
+
+    def _px(self, p):
+        x = (p[0] - self.arena[0]) * self.scale
+        y = (self.arena[3] - p[1]) * self.scale
+        return int(round(x)), int(round(y))
+
+    def _r(self, r):
+        return max(1, int(round(r * self.scale)))
+
+    def draw(self, sim, scenario):
+        """Render one frame; returns it as an array (rgb) or None (human)."""
+        pg, s = self.pg, self.surface
+        s.fill(_BG)
+        x0, y0, x1, y1 = self.arena
+        pg.draw.rect(s, _WALL, pg.Rect(0, 0, *self.size), 2)
+        for pt in sim.points:
+            pg.draw.circle(s, _OBST, self._px(pt), self._r(sim.point_radius))
+        for a, b in sim.segments:
+            pg.draw.line(s, _OBST, self._px(a), self._px(b), max(2, self._r(2 * sim.segment_radius)))
+        extras = scenario.draw_extras()
+        if "slots" in extras:
+            for q in extras["slots"]:
+                pg.draw.circle(s, _SLOT, self._px(q), self._r(0.015), 1)
+        if "circle" in extras:
+            c, r = extras["circle"]
+            if r is None and hasattr(scenario, "radius"):
+                r = scenario.radius(int(sim.alive.sum()))
+            pg.draw.circle(s, _SLOT, self._px(c), self._r(r), 1)
+        if sim.ball_position is not None:
+            pg.draw.circle(s, _BALL, self._px(sim.ball_position), self._r(sim.world.ball_radius))
+        p, th = sim.true_positions, sim.true_headings
+        safe = getattr(getattr(scenario, "obstacle", None), "robot_safe_distance", None)
+        rr = sim.cfg.robot_radius
+        for q, t in zip(p, th):
+            if safe:
+                pg.draw.circle(s, (235, 200, 170), self._px(q), self._r(safe / 2), 1)
+            pg.draw.circle(s, _ROBOT, self._px(q), self._r(rr))
+            tip = q + rr * np.array([np.cos(t), np.sin(t)])
+            pg.draw.line(s, _BARY, self._px(q), self._px(tip), 2)
+        if "target" in extras:
+            tx, ty = self._px(extras["target"])
+            pg.draw.line(s, _TARGET, (tx - 6, ty - 6), (tx + 6, ty + 6), 2)
+            pg.draw.line(s, _TARGET, (tx - 6, ty + 6), (tx + 6, ty - 6), 2)
+        if p.shape[0]:
+            pg.draw.circle(s, _BARY, self._px(p.mean(0)), 4)
+        if self.human:
+            self.screen.blit(s, (0, 0))
+            pg.event.pump()
+            pg.display.flip()
+            self.clock.tick(self.fps)
+            return None
+        return np.transpose(pg.surfarray.array3d(s), (1, 0, 2)).copy()
+
+    def close(self):
+        """Close the window (if any)."""
+        if self.human:
+            self.pg.display.quit()
