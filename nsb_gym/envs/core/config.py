@@ -46,7 +46,7 @@ class GroundConfig:
     max_speed: float = 0.40  # m/s, linear saturation
     max_turn_rate: float = float(np.pi)  # rad/s, 180 deg/s
     drive: str = "unicycle"  # "unicycle" (point-offset heading control) or "holonomic"
-    heading_offset: float = 0.02  # m, point-offset distance b of the heading controller
+    heading_offset: float = 0.01  # m, point-offset distance b of the heading controller
     wheel_quantization: bool = False
     position_noise: float = 0.0  # m, std of measured positions
     heading_noise: float = 0.0  # rad, std of measured headings

@@ -92,11 +92,15 @@ class NSBParallelEnv(MissionEnvCore, ParallelEnv):
         truncated = self.sim.truncated
         live = set(self._live_agents())
         info = self._info()
-        obs = {ag: self._obs[self._index[ag]].copy() for ag in before}
-        rewards = {ag: reward for ag in before}
-        terms = {ag: ag not in live for ag in before}
-        truncs = {ag: bool(truncated) for ag in before}
-        infos = {ag: dict(info, alive=bool(self.sim.alive[self._index[ag]])) for ag in before}
+        # agents that (re)joined this step (remove_failed: a robot back in the arena) get entries
+        # too, so the next actions can be computed from obs[agent] for every agent in self.agents
+        joined = [] if truncated else [ag for ag in self.possible_agents if ag in live and ag not in before]
+        report = before + joined
+        obs = {ag: self._obs[self._index[ag]].copy() for ag in report}
+        rewards = {ag: reward for ag in report}
+        terms = {ag: ag not in live for ag in report}
+        truncs = {ag: bool(truncated) for ag in report}
+        infos = {ag: dict(info, alive=bool(self.sim.alive[self._index[ag]])) for ag in report}
         if truncated:
             self.agents = []
         else:

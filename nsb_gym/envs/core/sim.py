@@ -136,11 +136,15 @@ class MissionSim:
         if cfg.packet_loss > 0:
             lost = self.rng.random(self.n) < cfg.packet_loss
             u[lost] = self.last_u[lost]
+        alive = w.alive
+        # lost robots ignore their actions: nothing is stored for replay after the return (packet
+        # loss, command delay), and a restored robot starts at rest, not with a pre-loss command
+        u[~alive] = 0.0
+        self.cmd_v[~alive], self.cmd_w[~alive], self.cmd_u[~alive] = 0.0, 0.0, 0.0
         self.last_u = u
         if cfg.command_delay:
             self.queue.append(u)
             u = self.queue.popleft()
-        alive = w.alive
         head = self.snap.headings  # measured heading, held over the period
         period = cfg.command_period or cfg.dt
         dtp = cfg.dt_physics
