@@ -42,7 +42,7 @@ def dense_null(J):
 
 
 def spd(rng, m, lo=0.5):
-    """Random symmetric positive-definite (m, m) matrix with eigenvalues >= lo (exactly symmetric)."""
+    """Random symmetric positive-definite (m, m) matrix, eigenvalues >= lo, exactly symmetric."""
     A = rng.normal(size=(m, m))
     G = A @ A.T / max(m, 1) + lo * np.eye(m)
     return 0.5 * (G + G.T)
@@ -119,6 +119,6 @@ def nsb_reference(p, entries):
         vs.append(np.linalg.pinv(J, rcond=1e-10) @ x if J.size else np.zeros(2 * n))
         Ns.append(dense_null(J) if J.size else np.eye(2 * n))
     v = np.zeros(2 * n)
-    for vi, Ni in zip(reversed(vs), reversed(Ns)):
+    for vi, Ni in zip(reversed(vs), reversed(Ns), strict=True):
         v = vi + Ni @ v
     return v.reshape(n, 2), vs, Ns

@@ -168,7 +168,7 @@ def test_compose_matches_dense_reference(seed, n, scale, kinds, gain_kind, ff):
                                atol=1e-12 * scale_v)
     # contribution of level i = N_1 ... N_{i-1} v_i (dense)
     P = np.eye(2 * n)
-    for k, (lvl, (task, sd, sdd, _)) in enumerate(zip(terms.levels, entries)):
+    for k, (lvl, (task, sd, sdd, _)) in enumerate(zip(terms.levels, entries, strict=True)):
         np.testing.assert_allclose(lvl.contribution.reshape(-1), P @ vs[k], atol=1e-8 * scale_v)
         np.testing.assert_allclose(lvl.velocity, task.velocity(p, sd, sdd), atol=0)
         np.testing.assert_allclose(lvl.sigma, task.value(p), atol=0)
@@ -215,14 +215,17 @@ def test_thesis_non_conflict_results(seed, n, scale):
     # the closed forms: Jb^+ stacks identities (4.1); the projector subtracts the mean (4.2)
     np.testing.assert_allclose(dense_pinv(Jb), np.tile(np.eye(2), (n, 1)), atol=1e-12)
     np.testing.assert_allclose(Nb, np.kron(np.eye(n) - 1.0 / n, np.eye(2)), atol=1e-12)
+    def assert_zero(A, B):  # A @ B == 0 up to rounding relative to the factors
+        np.testing.assert_allclose(A @ B, 0.0,
+                                   atol=1e-12 * (1 + np.abs(A).max()) * (1 + np.abs(B).max()))
     # 4.2.1: R(Jv^+) in N(Jb)
-    np.testing.assert_allclose(Jb @ dense_pinv(Jv1), 0.0, atol=1e-12)
+    assert_zero(Jb, dense_pinv(Jv1))
     # 4.2.2: Jv Jb^+ = 0 (4.28) and R(Jv^+) in N(Jb)
-    np.testing.assert_allclose(Jv @ dense_pinv(Jb), 0.0, atol=1e-12 * (1 + scale))
-    np.testing.assert_allclose(Jb @ dense_pinv(Jv), 0.0, atol=1e-12)
+    assert_zero(Jv, dense_pinv(Jb))
+    assert_zero(Jb, dense_pinv(Jv))
     # 4.2.3: Jf = N(Jb) (4.32) and Jf Jb^+ = 0
     np.testing.assert_allclose(Jf, Nb, atol=1e-12)
-    np.testing.assert_allclose(Jf @ dense_pinv(Jb), 0.0, atol=1e-12)
+    assert_zero(Jf, dense_pinv(Jb))
     # ... and J^+ = J for the formation (symmetric idempotent)
     np.testing.assert_allclose(dense_pinv(Jf), Jf, atol=1e-10)
     # a conflicting pair for contrast: circle about a fixed centre vs barycenter
@@ -560,5 +563,5 @@ def test_motor_schema_is_weighted_sum(seed, n):
     stack = [(Barycenter(), [1.0, 1.0]), (AxisVariance(), [0.1, 0.2]),
              (Circle(center=(1.0, 1.0)), 0.2)]
     w = rng.uniform(0, 2, 3)
-    ref = sum(wi * t.velocity(p, sd) for wi, (t, sd) in zip(w, stack))
+    ref = sum(wi * t.velocity(p, sd) for wi, (t, sd) in zip(w, stack, strict=True))
     np.testing.assert_allclose(motor_schema(p, stack, weights=w), ref, atol=1e-12)

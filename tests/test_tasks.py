@@ -64,6 +64,31 @@ def test_jacobian_matches_finite_differences(kind, seed, n, scale):
     np.testing.assert_allclose(J, Jfd, rtol=1e-6, atol=1e-6)
 
 
+@PROPS
+@given(seed=SEEDS, n=NS, scale=SCALES)
+def test_values_match_thesis_definitions(seed, n, scale):
+    # FD only ties J to value(); this ties value() to the definitions of 4.1 and 3.4.2
+    rng = np.random.default_rng(seed)
+    p = rng.uniform(-scale, scale, (n, 2))
+    c = rng.uniform(-scale, scale, 2)
+    pbar = np.array([p[:, 0].sum() / n, p[:, 1].sum() / n])
+    dev = p - pbar
+    tight = dict(rtol=1e-12, atol=1e-12 * scale**2)
+    np.testing.assert_allclose(Barycenter().value(p), pbar, **tight)                  # (4.1.1)
+    np.testing.assert_allclose(Variance().value(p),
+                               [sum(float(d @ d) for d in dev) / n], **tight)          # (4.4)
+    np.testing.assert_allclose(AxisVariance().value(p),
+                               [np.mean(dev[:, 0] ** 2), np.mean(dev[:, 1] ** 2)], **tight)  # (4.7)
+    np.testing.assert_allclose(RigidFormation().value(p), dev.reshape(-1), **tight)  # (4.11)
+    np.testing.assert_allclose(Circle(center=c).value(p),
+                               [0.5 * float((q - c) @ (q - c)) for q in p], **tight)  # (4.14)
+    np.testing.assert_allclose(MoveToGoal().value(p), p.reshape(-1), atol=0)
+    for task in (Barycenter(), Variance(), AxisVariance(), RigidFormation(), Circle(center=c),
+                 MoveToGoal(), Perimeter(target=c)):
+        sd = task.value(p) + 1.0
+        np.testing.assert_allclose(task.error(p, sd), 1.0, rtol=1e-9)
+
+
 def test_variance_jacobian_uses_exact_factor_not_thesis_erratum():
     # (4.5) prints 2(n-1)/n^2; the exact derivative is 2/n (MISSIONS.md erratum)
     p = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 2.0]])
@@ -103,7 +128,7 @@ def _obstacle_config(rng, n, scale, avoid_robots):
             if (np.abs(t) < 1e-3).any() or (np.abs(t - 1) < 1e-3).any():
                 continue
         srt = np.sort(dmin)
-        cands = [0.5 * (a + b) for a, b in zip(srt[:-1], srt[1:]) if b - a > 4 * tol]
+        cands = [0.5 * (a + b) for a, b in zip(srt[:-1], srt[1:], strict=True) if b - a > 4 * tol]
         cands.append(srt[-1] + 0.5 * scale)  # all active
         R = float(cands[int(rng.integers(len(cands)))])
         d = float(rng.uniform(0.2, 1.0) * R)
@@ -234,6 +259,12 @@ def test_obstacle_activation_is_absolute_and_strict():
     # default activation range: push-out only
     t2 = ObstacleAvoidance(points=[[0.0, 0.0]], safe_distance=0.125, avoid_robots=False)
     np.testing.assert_array_equal(t2.active(p), [0])
+    # the same strict bound for robot obstacles (dense and k-d tree paths)
+    robots = ObstacleAvoidance(safe_distance=0.125, activation_range=0.25, avoid_robots=True)
+    q = np.array([[0.0, 0.0], [0.25, 0.0], [5.0, 0.0], [5.0, 0.1875]])
+    np.testing.assert_array_equal(robots.active(q), [2, 3])
+    far = 10.0 * np.c_[np.arange(100), np.ones(100)]  # 100 more robots, 10 m apart
+    np.testing.assert_array_equal(robots.active(np.vstack([q, far])), [2, 3])
 
 
 def test_obstacle_rows_in_vehicle_order():
@@ -443,6 +474,15 @@ def test_damped_inverse_is_bounded_below_eps():
         assert np.linalg.norm(v) <= x / task.damping_eps * (1 + 1e-9)
         exact = np.linalg.pinv(task.jacobian(p)) @ [x]
         assert np.linalg.norm(v.reshape(-1)) < np.linalg.norm(exact)
+        # the variable damping of the module docstring: lambda^2 = lmax^2 (1 - (s / eps)^2)
+        lam2 = task.damping_max**2 * (1 - (s / task.damping_eps) ** 2)
+        np.testing.assert_allclose(np.linalg.norm(v), s * x / (s**2 + lam2), rtol=1e-6)
+    # ... which is continuous at s = eps: just below it the result is almost the exact one
+    p = rng.normal(size=(6, 2))
+    p *= (1 - 1e-4) * task.damping_eps / np.linalg.norm(task.jacobian(p))
+    v = task.velocity(p, task.value(p)[0] + 1.0)
+    exact = np.linalg.pinv(task.jacobian(p)) @ [1.0]
+    np.testing.assert_allclose(v.reshape(-1), exact, rtol=1e-3)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -533,7 +573,8 @@ def test_matrix_gain_dimension_mismatch():
     G = np.diag([1.0, 2.0])
     t = Barycenter(gain=G)
     G[0, 0] = -5.0
-    np.testing.assert_allclose(t.velocity(P3, [1.0 / 3 + 1, 1.0 / 3 + 1]), np.tile([1.0, 2.0], (3, 1)))
+    np.testing.assert_allclose(t.velocity(P3, [1.0 / 3 + 1, 1.0 / 3 + 1]),
+                               np.tile([1.0, 2.0], (3, 1)))
 
 
 @pytest.mark.parametrize("make,match", [

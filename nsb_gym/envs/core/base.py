@@ -120,7 +120,7 @@ class MissionEnvCore:
         if self._renderer is None:
             from .render import Renderer
 
-            self._renderer = Renderer(self.config.arena, human=self.render_mode == "human",
+            self._renderer = Renderer(self.scenario.arena(), human=self.render_mode == "human",
                                       fps=round(1.0 / self.config.dt))
         return self._renderer.draw(self.sim, self.scenario)
 

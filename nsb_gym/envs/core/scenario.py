@@ -124,6 +124,10 @@ class Scenario(ABC):
     def success(self, m: StepMetrics) -> bool:
         """Mission hook (see the module docstring)."""
 
+    def arena(self):
+        """Walls (xmin, ymin, xmax, ymax) m; default: the config's ``arena``."""
+        return self.cfg.arena
+
     def draw_extras(self) -> dict:
         """Geometry for the renderer: {'target': (2,), 'slots': (n, 2), 'circle': (c, r)}."""
         return {}

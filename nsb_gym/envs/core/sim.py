@@ -52,7 +52,7 @@ class MissionSim:
         cfg = self.cfg
         self.rng = rng
         self.world = World(dt_physics=cfg.dt_physics, robot_radius=cfg.robot_radius)
-        self.world.add_walls(cfg.arena)
+        self.world.add_walls(self.scenario.arena())
         self.points, self.point_radius = np.zeros((0, 2)), 0.0
         self.segments, self.segment_radius = np.zeros((0, 2, 2)), 0.005
         self.ball_script = None  # callable t -> (2,) ball velocity, or None

@@ -82,12 +82,20 @@ class BarycenterVarianceScenario(Scenario):
         cfg = self.cfg
         if cfg.obstacles:
             sim.add_points(cfg.obstacles, radius=0.02)
-        box = cfg.start_box
-        if cfg.n_robots > 40:  # large platoons: widen the start box to keep the density
-            s = np.sqrt(cfg.n_robots / 40.0)
-            box = (box[0], box[1], box[0] + (box[2] - box[0]) * s, box[1] + (box[3] - box[1]) * s)
-        p = sample_positions(rng, cfg.n_robots, box, 0.2)
+        p = sample_positions(rng, cfg.n_robots, self.start_box(), 0.2)
         return p, rng.uniform(-np.pi, np.pi, cfg.n_robots)
+
+    def start_box(self):
+        """Start box; for more than 10 robots it grows to keep about 0.1 m^2 per robot."""
+        box = self.cfg.start_box
+        area = (box[2] - box[0]) * (box[3] - box[1])
+        s = max(1.0, np.sqrt(self.cfg.n_robots * 0.1 / area)) if self.cfg.n_robots > 10 else 1.0
+        return (box[0], box[1], box[0] + (box[2] - box[0]) * s, box[1] + (box[3] - box[1]) * s)
+
+    def arena(self):
+        """Walls: the configured arena, enlarged to hold a large platoon's start box."""
+        a, b = self.cfg.arena, self.start_box()
+        return (min(a[0], b[0] - 0.2), min(a[1], b[1] - 0.2), max(a[2], b[2] + 0.2), max(a[3], b[3] + 0.2))
 
     def sigma_v(self, t: float) -> np.ndarray:
         """Desired per-axis variance at time ``t`` (m^2)."""

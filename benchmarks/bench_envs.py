@@ -1,0 +1,111 @@
+"""Benchmark: environment steps per second, NSB expert vs random actions, beside MPE2.
+
+For every mission at the thesis' robot count, and for mission 1 at 50, 200 and 1000 robots, times
+``parallel_env.step`` with (a) the NSB expert computed every step and (b) random actions; if
+``mpe2`` is installed, ``simple_spread_v3`` (continuous actions) at the same agent counts in the
+same run; and a bare-Pymunk floor (the same circles, 10 sub-steps, velocities set through
+``pymunk.batch``).
+
+Run: ``python benchmarks/bench_envs.py [--steps 300] [--sizes 50 200 1000]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from nsb_gym.envs.registry import MISSIONS, load
+
+
+def bench_env(mission, n, expert, steps):
+    mod = load(mission)
+    kw = {} if n is None else {"n_robots": n}
+    env = mod.parallel_env(duration=1e6, **kw)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    n_robots = env.n_robots
+    agents = list(env.agents)
+
+    def act():
+        if expert:
+            return env.expert_actions("nsb")
+        a = rng.uniform(-1, 1, (n_robots, 2)).astype(np.float32)
+        return {ag: a[i] for i, ag in enumerate(agents)}
+
+    for _ in range(5):
+        env.step(act())
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        env.step(act())
+    return n_robots, steps / (time.perf_counter() - t0)
+
+
+def bench_mpe(n, steps):
+    try:
+        from mpe2 import simple_spread_v3
+    except ImportError:
+        return None
+    env = simple_spread_v3.parallel_env(N=n, max_cycles=10**9, continuous_actions=True)
+    env.reset(seed=0)
+    sp = {a: env.action_space(a) for a in env.agents}
+    for a, s in sp.items():
+        s.seed(0)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        env.step({a: s.sample() for a, s in sp.items()})
+    return steps / (time.perf_counter() - t0)
+
+
+def bench_pymunk(n, steps):
+    import pymunk
+    import pymunk.batch as pb
+
+    space = pymunk.Space()
+    space.collision_slop = 5e-4
+    side = int(np.ceil(np.sqrt(n)))
+    for i in range(n):
+        b = pymunk.Body(0.08, 1e-4)
+        b.position = (0.3 * (i % side), 0.3 * (i // side))
+        space.add(b, pymunk.Circle(b, 0.04))
+    fields = pb.BodyFields.VELOCITY | pb.BodyFields.ANGULAR_VELOCITY
+    buf = pb.Buffer()
+    rng = np.random.default_rng(0)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        v = rng.uniform(-0.4, 0.4, (n, 3))
+        v[:, 2] = 0
+        for _ in range(10):
+            buf.clear()
+            pb.get_space_bodies(space, fields, buf)
+            rec = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(-1, 3).copy()
+            rec[:n] = v
+            out = pb.Buffer()
+            out.set_float_buf(rec.reshape(-1))
+            pb.set_space_bodies(space, fields, out)
+            space.step(0.01)
+    return steps / (time.perf_counter() - t0)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=300)
+    ap.add_argument("--sizes", type=int, nargs="+", default=[50, 200, 1000])
+    args = ap.parse_args()
+    rows = [(m, None) for m in MISSIONS] + [("barycenter_variance", n) for n in args.sizes]
+    print("| mission | robots | NSB expert (steps/s) | random (steps/s) | MPE2 simple_spread (steps/s) "
+          "| bare Pymunk (steps/s) |")
+    print("|---|---:|---:|---:|---:|---:|")
+    for mission, n in rows:
+        steps = args.steps if (n or 6) <= 200 else max(20, args.steps // 10)
+        n_r, sps_e = bench_env(mission, n, True, steps)
+        _, sps_r = bench_env(mission, n, False, steps)
+        mpe = bench_mpe(n_r, max(10, steps // (1 + n_r // 10)))
+        floor = bench_pymunk(n_r, steps)
+        mpe_s = f"{mpe:.0f}" if mpe is not None else "not installed"
+        print(f"| {mission} | {n_r} | {sps_e:.0f} | {sps_r:.0f} | {mpe_s} | {floor:.0f} |")
+
+
+if __name__ == "__main__":
+    main()
