@@ -28,8 +28,9 @@ def load(name: str):
 
 
 def register_all() -> None:
-    """Register the centralized Gymnasium ids (idempotent), with ``max_episode_steps`` from the
-    default variant's duration so ``TimeLimit`` sets ``truncated``."""
+    """Register the centralized Gymnasium ids (idempotent). No ``TimeLimit`` is added: every env
+    truncates itself after its variant's ``duration`` (a fixed ``max_episode_steps`` would cut
+    a longer variant or a ``duration=`` override short)."""
     import gymnasium
 
     for name, gid in MISSIONS.items():

@@ -94,7 +94,8 @@ class NSBParallelEnv(MissionEnvCore, ParallelEnv):
         info = self._info()
         # agents that (re)joined this step (remove_failed: a robot back in the arena) get entries
         # too, so the next actions can be computed from obs[agent] for every agent in self.agents
-        joined = [] if truncated else [ag for ag in self.possible_agents if ag in live and ag not in before]
+        joined = [] if truncated else [ag for ag in self.possible_agents
+                                       if ag in live and ag not in before]
         report = before + joined
         obs = {ag: self._obs[self._index[ag]].copy() for ag in report}
         rewards = {ag: reward for ag in report}
