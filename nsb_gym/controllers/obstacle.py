@@ -30,7 +30,8 @@ from ._validate import as_points, as_positions, as_segments, as_vector
 from .errors import TaskDefinitionError
 from .tasks import Task, _blocks_to_dense
 
-__all__ = ["ObstacleAvoidance", "ClosestObstacles", "closest_obstacles", "KIND_NONE", "KIND_POINT",
+__all__ = ["ObstacleAvoidance", "ClosestObstacles", "closest_obstacles", "segment_closest_points",
+           "KIND_NONE", "KIND_POINT",
            "KIND_SEGMENT", "KIND_ROBOT"]
 
 KIND_NONE, KIND_POINT, KIND_SEGMENT, KIND_ROBOT = 0, 1, 2, 3
@@ -71,6 +72,16 @@ def _nearest_robots(p: np.ndarray, upper: float):
     return d, np.where(far, -1, j)
 
 
+def segment_closest_points(p: np.ndarray, seg: np.ndarray) -> np.ndarray:
+    """Closest point (n, k, 2) of each of the k segments (k, 2, 2) to each position (n, 2);
+    a zero-length segment's closest point is its end point."""
+    a, ab = seg[:, 0, :], seg[:, 1, :] - seg[:, 0, :]
+    ab2 = np.einsum("ij,ij->i", ab, ab)
+    t = np.einsum("ijk,jk->ij", p[:, None, :] - a[None, :, :], ab)
+    t = np.clip(np.divide(t, ab2, out=np.zeros_like(t), where=ab2 > 0), 0.0, 1.0)
+    return a[None, :, :] + t[:, :, None] * ab[None, :, :]
+
+
 def closest_obstacles(p, points=None, segments=None, avoid_robots=True,
                       robot_range=np.inf) -> ClosestObstacles:
     """Closest obstacle point of every vehicle (thesis 4.1.7: closest obstacle first).
@@ -106,12 +117,7 @@ def _closest(p, pts, seg, avoid_robots, robot_range, static_range=np.inf) -> Clo
         point[better] = pts[j[better]]
         kind[better], index[better] = KIND_POINT, j[better]
     if seg.shape[0]:
-        a, ab = seg[:, 0, :], seg[:, 1, :] - seg[:, 0, :]
-        ab2 = np.einsum("ij,ij->i", ab, ab)
-        ap = p[:, None, :] - a[None, :, :]
-        t = np.einsum("ijk,jk->ij", ap, ab)
-        t = np.clip(np.divide(t, ab2, out=np.zeros_like(t), where=ab2 > 0), 0.0, 1.0)
-        q = a[None, :, :] + t[:, :, None] * ab[None, :, :]
+        q = segment_closest_points(p, seg)
         diff = p[:, None, :] - q
         d2 = np.einsum("ijk,ijk->ij", diff, diff)
         j = d2.argmin(axis=1)

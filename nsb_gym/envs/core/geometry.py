@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ...controllers.obstacle import KIND_ROBOT
+
 __all__ = ["sample_positions", "line_offsets", "polygon_offsets", "obstacle_violation"]
 
 
@@ -45,6 +47,6 @@ def obstacle_violation(task, p) -> float:
     if p.shape[0] == 0:
         return 0.0
     c = task.closest(p)
-    kind_d = np.where(c.kind == 3, task.robot_safe_distance, task.safe_distance)
+    kind_d = np.where(c.kind == KIND_ROBOT, task.robot_safe_distance, task.safe_distance)
     gap = kind_d - c.dist
     return float(max(0.0, np.max(np.where(np.isfinite(gap), gap, -np.inf), initial=0.0)))

@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ...controllers.obstacle import segment_closest_points
+
 __all__ = ["obs_size", "build_observations"]
 
 
@@ -61,11 +63,7 @@ def _obstacle_points(p, sim):
     if sim.points.shape[0]:
         parts.append(np.broadcast_to(sim.points[None], (p.shape[0],) + sim.points.shape))
     if sim.segments.shape[0]:
-        a = sim.segments[:, 0]
-        ab = sim.segments[:, 1] - a
-        ab2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12)
-        t = np.clip(np.einsum("ijk,jk->ij", p[:, None, :] - a[None], ab) / ab2, 0.0, 1.0)
-        parts.append(a[None] + t[:, :, None] * ab[None])
+        parts.append(segment_closest_points(p, sim.segments))
     if sim.ball_position is not None:
         parts.append(np.broadcast_to(sim.ball_position, (p.shape[0], 1, 2)))
     if not parts:
