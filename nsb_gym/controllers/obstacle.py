@@ -25,10 +25,11 @@ velocity, identity projector), never NaN.
 from __future__ import annotations
 
 import numpy as np
+from scipy import sparse
 
 from ._validate import as_points, as_positions, as_segments, as_vector
 from .errors import TaskDefinitionError
-from .tasks import Task, _blocks_to_dense
+from .tasks import Task, _blocks_to_dense, _blocks_to_sparse
 
 __all__ = ["ObstacleAvoidance", "ClosestObstacles", "closest_obstacles", "segment_closest_points",
            "KIND_NONE", "KIND_POINT",
@@ -274,6 +275,20 @@ class ObstacleAvoidance(Task):
                 j = c.index[i]
                 J[row, 2 * j:2 * j + 2] -= s.r[row]
         return J
+
+    def _sparse_jacobian(self, s, exact):
+        J = _blocks_to_sparse(s.r, s.n, s.active)
+        if not exact or not s.active.size:
+            return J
+        c = s.closest
+        robot = c.kind[s.active] == KIND_ROBOT
+        if not robot.any():
+            return J
+        rows = np.flatnonzero(robot)
+        cross = _blocks_to_sparse(-s.r[rows], s.n, c.index[s.active[rows]])
+        pick = sparse.csr_array((np.ones(rows.size), (rows, np.arange(rows.size))),
+                                shape=(s.active.size, rows.size))
+        return (J + pick @ cross).tocsr()
 
     def _active_vehicles(self, s, e, tolerance):
         mask = np.zeros(s.n, dtype=bool)

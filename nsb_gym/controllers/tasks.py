@@ -26,6 +26,7 @@ zero velocity and an identity projector).
 from __future__ import annotations
 
 import numpy as np
+from scipy import sparse
 
 from ._validate import as_positions, as_vector, as_velocities, check_gain
 from .errors import InvalidInput, TaskDefinitionError
@@ -108,6 +109,20 @@ class Task:
         """Dense (m, 2n) Jacobian, columns x1, y1, x2, y2, ... (analysis and tests only)."""
         return self._jacobian(self._prepare(as_positions(p)))
 
+    def sparse_jacobian(self, p, exact: bool = True):
+        """The (m, 2n) Jacobian as a SciPy CSR array, O(nnz) (used to project learned residuals).
+
+        ``exact=True`` gives the full derivative of :meth:`value`; ``exact=False`` the matrix NSB
+        inverts (:meth:`jacobian`). They differ only for :class:`ObstacleAvoidance` (cross terms
+        of robot-robot rows).
+        """
+        return self._sparse_jacobian(self._prepare(as_positions(p)), bool(exact))
+
+    def null_basis(self, p):
+        """Orthonormal basis (2n, q) of the null space of J for tasks whose rows span almost all
+        of R^2n (so projecting onto their null space is cheaper through the basis), else None."""
+        return None
+
     def error(self, p, sigma_d) -> np.ndarray:
         """Task error sigma_d - sigma, shape (m,)."""
         s = self._prepare(as_positions(p))
@@ -137,6 +152,10 @@ class Task:
             x = x + as_vector(sigma_d_dot, m, "sigma_d_dot", allow_scalar=self.scalar_sigma_ok)
         return self._pinv(state, x), sig, e
 
+    def _sparse_jacobian(self, state, exact: bool):
+        # tasks with a few dense rows (barycenter, variance, perimeter): O(m n) entries
+        return sparse.csr_array(self._jacobian(state))
+
     def _active_vehicles(self, state, e: np.ndarray, tolerance: float) -> np.ndarray:
         """Vehicles this task acts on in the layered baseline: all while |e| > tolerance."""
         n = self._n(state)
@@ -144,6 +163,14 @@ class Task:
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(gain={self._gain!r})"
+
+
+def _blocks_to_sparse(rows: np.ndarray, n: int, which=None):
+    """CSR (k, 2n) with row r holding rows[r] (2,) at the columns of vehicle which[r] (default r)."""
+    which = np.arange(rows.shape[0]) if which is None else np.asarray(which)
+    k = rows.shape[0]
+    cols = np.stack([2 * which, 2 * which + 1], axis=1).reshape(-1)
+    return sparse.csr_array((rows.reshape(-1), cols, np.arange(0, 2 * k + 1, 2)), shape=(k, 2 * n))
 
 
 def _blocks_to_dense(rows: np.ndarray, n: int) -> np.ndarray:
@@ -299,6 +326,11 @@ class RigidFormation(Task):
         n = s.n
         return np.kron(np.eye(n) - np.full((n, n), 1.0 / n), np.eye(2))
 
+    def null_basis(self, p):
+        """The common translations, (2n, 2) orthonormal: N(J_f) = span(1 (x) I_2) / sqrt(n)."""
+        n = as_positions(p).shape[0]
+        return np.tile(np.eye(2), (n, 1)) / np.sqrt(n)
+
 
 def _as_center(c, name: str) -> np.ndarray:
     a = np.asarray(c, dtype=np.float64)
@@ -368,6 +400,9 @@ class Circle(Task):
 
     def _jacobian(self, s):
         return _blocks_to_dense(s.d, s.n)
+
+    def _sparse_jacobian(self, s, exact):
+        return _blocks_to_sparse(s.d, s.n)
 
     def _active_vehicles(self, s, e, tolerance):
         return np.abs(e) > tolerance
@@ -475,6 +510,10 @@ class MoveToGoal(Task):
 
     def _jacobian(self, p):
         return np.eye(p.size)
+
+    def null_basis(self, p):
+        """J = I: the null space is {0}, basis (2, 0)."""
+        return np.zeros((as_positions(p).size, 0))
 
     def _active_vehicles(self, p, e, tolerance):
         return np.linalg.norm(e.reshape(-1, 2), axis=1) > tolerance

@@ -1,0 +1,305 @@
+r"""Residual-action wrappers: the NSB expert plus a learned, optionally null-projected, correction.
+
+The command handed to the mission is, per robot (action units, i.e. velocity / ``max_speed``)::
+
+    u = sat(u_nsb + N_A (scale * residual))
+
+* ``u_nsb`` is the mission's NSB expert (3.7-3.8) from the measured state, the same action
+  ``expert_action()`` returns;
+* ``N_A`` (``project="null"``) is the projector onto the intersection of the null spaces of the
+  ``levels`` highest-priority *active* tasks of the mission's stack (the augmented Jacobian's
+  projector, :mod:`nsb_gym.controllers.projection`; default: every active task but the lowest), so
+  the correction changes none of those task velocities; ``project="none"`` applies it unprojected;
+* ``sat`` keeps each robot's command norm <= 1 (``saturation="robot"``, which can break the
+  projection and is reported) or scales the whole correction by the largest common factor that
+  keeps every robot inside the disc (``saturation="uniform"``, which keeps ``J_i delta = 0`` exactly).
+
+The wrappers report in ``info``: ``expert_action``, ``residual`` (the policy's raw action),
+``applied_action``, ``null_violation`` (max over the protected rows of :math:`|J_A (u - u_{nsb})|`,
+in action units per task unit, 0 with an exact projection), ``projection_broken`` (violation above
+1e-9 while projecting) and ``saturated``. With ``expert_in_obs=True`` the expert action is appended
+to the observation (the agent's own 2 entries in the parallel version).
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from pettingzoo.utils.wrappers import BaseParallelWrapper
+
+from ..controllers.projection import augmented_jacobian, augmented_null_project
+
+__all__ = ["ResidualNSB", "ResidualNSBParallel", "ResidualCore", "PROJECTIONS", "SATURATIONS"]
+
+PROJECTIONS = ("null", "none")
+SATURATIONS = ("robot", "uniform")
+_BROKEN_TOL = 1e-9
+
+
+def _uniform_factor(e: np.ndarray, d: np.ndarray) -> float:
+    """Largest beta in [0, 1] with |e_i + beta d_i| <= 1 for every robot (|e_i| <= 1)."""
+    a = np.einsum("ij,ij->i", d, d)
+    b = np.einsum("ij,ij->i", e, d)
+    c = np.einsum("ij,ij->i", e, e) - 1.0
+    c = np.minimum(c, 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        root = (-b + np.sqrt(np.maximum(b * b - a * c, 0.0))) / a
+    root = np.where(a > 0, root, np.inf)
+    return float(np.clip(root.min(initial=np.inf), 0.0, 1.0))
+
+
+class ResidualCore:
+    """The residual arithmetic shared by both wrappers, over a mission's simulation core.
+
+    Args:
+        mission: the unwrapped mission environment (it has ``sim`` and ``scenario``).
+        scale: residual scale, the largest correction per axis in action units (> 0).
+        project: "null" (project into the higher-priority null spaces) or "none".
+        levels: how many of the highest-priority active tasks to protect; None = all but the
+            lowest active task; 0 = none.
+        saturation: "robot" or "uniform" (see the module docstring).
+        expert_method: expert the residual corrects: "nsb" (default), "layered" or "motor_schema".
+    """
+
+    def __init__(self, mission, scale=0.3, project="null", levels=None, saturation="robot",
+                 expert_method="nsb"):
+        if not hasattr(mission, "sim") or not hasattr(mission, "scenario"):
+            raise TypeError(f"expected an nsb_gym mission environment, got {type(mission).__name__}")
+        if not (isinstance(scale, (int, float, np.floating)) and np.isfinite(scale) and scale > 0):
+            raise ValueError(f"scale: expected a finite float > 0, got {scale!r}")
+        if project not in PROJECTIONS:
+            raise ValueError(f"project: expected one of {PROJECTIONS}, got {project!r}")
+        if levels is not None and not (isinstance(levels, (int, np.integer)) and levels >= 0):
+            raise ValueError(f"levels: expected None or an integer >= 0, got {levels!r}")
+        if saturation not in SATURATIONS:
+            raise ValueError(f"saturation: expected one of {SATURATIONS}, got {saturation!r}")
+        from ..controllers import METHODS
+
+        if expert_method not in METHODS:
+            raise ValueError(f"expert_method: expected one of {METHODS}, got {expert_method!r}")
+        self.mission = mission
+        self.scale = float(scale)
+        self.project = project
+        self.levels = levels
+        self.saturation = saturation
+        self.expert_method = expert_method
+        self._cache_snap = None
+        self._cache_expert = None
+        self.n_broken = 0  # steps on which saturation broke the projection
+
+    @property
+    def n_robots(self) -> int:
+        return self.mission.n_robots
+
+    def expert(self) -> np.ndarray:
+        """Expert actions (n_robots, 2) at the current measured state (cached per state)."""
+        sim = self.mission.sim
+        if self._cache_snap is not sim.snap:
+            self._cache_expert = sim.expert_actions(self.expert_method)
+            self._cache_snap = sim.snap
+        return self._cache_expert
+
+    def protected_tasks(self) -> list:
+        """The task objects whose velocities the projected residual leaves unchanged."""
+        sim = self.mission.sim
+        snap = sim.snap
+        if self.project == "none" or snap.positions.shape[0] == 0:
+            return []
+        p = snap.positions
+        active = [entry[0] for entry in self.mission.scenario.stack(snap)
+                  if entry[0].value(p).shape[0] > 0]
+        k = len(active) - 1 if self.levels is None else min(self.levels, len(active))
+        return active[:max(k, 0)]
+
+    def command(self, residual):
+        """Applied command (n_robots, 2) for a residual (n_robots, 2) in [-1, 1], and a report."""
+        sim = self.mission.sim
+        residual = np.asarray(residual, dtype=np.float64)
+        if residual.shape != (self.n_robots, 2):
+            raise ValueError(f"residual: expected shape ({self.n_robots}, 2), got {residual.shape}")
+        if not np.isfinite(residual).all():
+            raise ValueError("residual: contains NaN or inf")
+        e = self.expert()
+        alive = sim.alive
+        d = np.zeros_like(e)
+        d[alive] = self.scale * np.clip(residual[alive], -1.0, 1.0)
+        tasks = self.protected_tasks()
+        p = sim.snap.positions
+        if tasks:
+            d[alive] = augmented_null_project(p, tasks, d[alive])
+        if self.saturation == "uniform":
+            u = e + _uniform_factor(e, d) * d
+            norm = np.hypot(u[:, 0], u[:, 1])
+            u = np.where(norm[:, None] > 1.0, u / np.maximum(norm, 1e-300)[:, None], u)
+        else:
+            u = e + d
+            norm = np.hypot(u[:, 0], u[:, 1])
+            u = np.where(norm[:, None] > 1.0, u / np.maximum(norm, 1e-300)[:, None], u)
+        saturated = bool(np.any(np.hypot(*(e + d).T) > 1.0 + 1e-12))
+        violation = 0.0
+        if tasks:
+            J = augmented_jacobian(p, tasks)
+            if J.shape[0]:
+                violation = float(np.abs(J @ (u - e)[alive].reshape(-1)).max())
+        broken = bool(tasks) and violation > _BROKEN_TOL
+        self.n_broken += int(broken)
+        report = {"expert_action": e.copy(), "residual": residual.copy(), "applied_action": u.copy(),
+                  "null_violation": violation, "projection_broken": broken, "saturated": saturated}
+        return u, report
+
+
+def _core_kwargs(scale, project, levels, saturation, expert_method):
+    return dict(scale=scale, project=project, levels=levels, saturation=saturation,
+                expert_method=expert_method)
+
+
+class ResidualNSB(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
+    """Residual NSB wrapper of a centralized mission env (``gym.make("nsb_gym/...")``).
+
+    The policy's action, ``Box(-1, 1, (2 n,))``, is the residual; :meth:`action` returns the
+    command handed to the inner env (see the module docstring for the formula and the ``info``
+    entries). With ``expert_in_obs=True`` (default) the observation gains the expert action,
+    ``(2 n,)`` entries in [-1, 1], at its end.
+
+    Args:
+        env: a Gymnasium env whose ``unwrapped`` is an nsb_gym mission.
+        scale, project, levels, saturation, expert_method: see :class:`ResidualCore`.
+        expert_in_obs: append the expert action to the observation.
+    """
+
+    def __init__(self, env, scale=0.3, project="null", levels=None, saturation="robot",
+                 expert_in_obs=True, expert_method="nsb"):
+        gym.utils.RecordConstructorArgs.__init__(
+            self, scale=scale, project=project, levels=levels, saturation=saturation,
+            expert_in_obs=expert_in_obs, expert_method=expert_method)
+        gym.ActionWrapper.__init__(self, env)
+        self.core = ResidualCore(env.unwrapped, **_core_kwargs(scale, project, levels, saturation,
+                                                                expert_method))
+        self.expert_in_obs = bool(expert_in_obs)
+        n = self.core.n_robots
+        self.action_space = spaces.Box(-1.0, 1.0, (2 * n,), np.float32)
+        if self.expert_in_obs:
+            inner = env.observation_space
+            self.observation_space = spaces.Box(
+                np.concatenate([inner.low, -np.ones(2 * n, np.float32)]),
+                np.concatenate([inner.high, np.ones(2 * n, np.float32)]), dtype=np.float32)
+        self._report = None
+
+    def _obs(self, obs):
+        if not self.expert_in_obs:
+            return obs
+        return np.concatenate([obs, self.core.expert().reshape(-1).astype(np.float32)])
+
+    def reset(self, **kwargs):
+        """Reset the inner env; the observation gains the expert action if ``expert_in_obs``."""
+        obs, info = self.env.reset(**kwargs)
+        self.core.n_broken = 0
+        return self._obs(obs), info
+
+    def action(self, action):
+        """The command (2 n,) float32 handed to the inner env for the residual ``action``."""
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (2 * self.core.n_robots,):
+            raise ValueError(f"action: expected shape ({2 * self.core.n_robots},), got {a.shape}")
+        u, self._report = self.core.command(a.reshape(-1, 2))
+        return u.reshape(-1).astype(np.float32)
+
+    def step(self, action):
+        """Step with expert + residual; the report goes into ``info``."""
+        obs, reward, terminated, truncated, info = self.env.step(self.action(action))
+        rep = self._report
+        info = dict(info, **{k: (v.reshape(-1) if isinstance(v, np.ndarray) else v)
+                             for k, v in rep.items()})
+        info["n_projection_broken"] = self.core.n_broken
+        return self._obs(obs), reward, terminated, truncated, info
+
+
+class ResidualNSBParallel(BaseParallelWrapper):
+    """Residual NSB wrapper of a PettingZoo mission (``<mission>_v0.parallel_env()``).
+
+    Each agent's action, ``Box(-1, 1, (2,))``, is its residual; the projection is the team's (the
+    augmented Jacobian couples robots), computed from the joint residual. With ``expert_in_obs``
+    each agent's observation gains its own expert action (2 entries). ``info[agent]`` carries the
+    agent's ``expert_action``, ``residual`` and ``applied_action`` and the team's
+    ``null_violation``, ``projection_broken`` and ``saturated``.
+    """
+
+    def __init__(self, env, scale=0.3, project="null", levels=None, saturation="robot",
+                 expert_in_obs=True, expert_method="nsb"):
+        super().__init__(env)
+        self.core = ResidualCore(env.unwrapped, **_core_kwargs(scale, project, levels, saturation,
+                                                                expert_method))
+        self.expert_in_obs = bool(expert_in_obs)
+        self._index = {a: i for i, a in enumerate(env.possible_agents)}
+        self._obs_spaces = {}
+        for a in env.possible_agents:
+            inner = env.observation_space(a)
+            self._obs_spaces[a] = inner if not self.expert_in_obs else spaces.Box(
+                np.concatenate([inner.low, -np.ones(2, np.float32)]),
+                np.concatenate([inner.high, np.ones(2, np.float32)]), dtype=np.float32)
+        self._act_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+
+    def observation_space(self, agent):
+        """Inner observation space, plus 2 expert entries with ``expert_in_obs``."""
+        return self._obs_spaces[agent]
+
+    def action_space(self, agent):
+        """The residual, Box(-1, 1, (2,))."""
+        return self._act_space
+
+    def _obs(self, obs):
+        if not self.expert_in_obs:
+            return obs
+        e = self.core.expert().astype(np.float32)
+        return {a: np.concatenate([o, e[self._index[a]]]) for a, o in obs.items()}
+
+    def state(self):
+        """The inner global state, plus every robot's expert action with ``expert_in_obs``."""
+        s = self.env.state()
+        if not self.expert_in_obs:
+            return s
+        return np.concatenate([s, self.core.expert().reshape(-1).astype(np.float32)])
+
+    @property
+    def state_space(self):
+        inner = self.env.state_space
+        if not self.expert_in_obs:
+            return inner
+        k = 2 * self.core.n_robots
+        return spaces.Box(np.concatenate([inner.low, -np.ones(k, np.float32)]),
+                          np.concatenate([inner.high, np.ones(k, np.float32)]), dtype=np.float32)
+
+    def reset(self, seed=None, options=None):
+        """Reset the inner env; observations gain the expert action if ``expert_in_obs``."""
+        obs, infos = self.env.reset(seed=seed, options=options)
+        self.core.n_broken = 0
+        return self._obs(obs), infos
+
+    def commands(self, actions: dict) -> dict:
+        """The command per agent handed to the inner env for the residuals ``actions``."""
+        res = np.zeros((self.core.n_robots, 2))
+        for agent, act in actions.items():
+            i = self._index.get(agent)
+            if i is None or agent not in self.env.agents:
+                raise ValueError(f"actions: unknown or inactive agent {agent!r}; live agents: {self.env.agents}")
+            x = np.asarray(act, dtype=np.float64)
+            if x.shape != (2,):
+                raise ValueError(f"actions[{agent!r}]: expected shape (2,), got {x.shape}")
+            res[i] = x
+        u, self._report = self.core.command(res)
+        return {a: u[self._index[a]].astype(np.float32) for a in self.env.agents}
+
+    def step(self, actions):
+        """Step with expert + residual per agent; reports go into each agent's info."""
+        cmd = self.commands(actions)
+        obs, rewards, terms, truncs, infos = self.env.step(cmd)
+        rep = self._report
+        team = {k: rep[k] for k in ("null_violation", "projection_broken", "saturated")}
+        out = {}
+        for a, inf in infos.items():
+            i = self._index[a]
+            out[a] = dict(inf, expert_action=rep["expert_action"][i].copy(),
+                          residual=rep["residual"][i].copy(),
+                          applied_action=rep["applied_action"][i].copy(), **team)
+        return self._obs(obs), rewards, terms, truncs, out
