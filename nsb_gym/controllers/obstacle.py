@@ -25,11 +25,10 @@ velocity, identity projector), never NaN.
 from __future__ import annotations
 
 import numpy as np
-from scipy import sparse
 
 from ._validate import as_points, as_positions, as_segments, as_vector
 from .errors import TaskDefinitionError
-from .tasks import Task, _blocks_to_dense, _blocks_to_sparse
+from .tasks import Task, _blocks_to_coo, _blocks_to_dense
 
 __all__ = ["ObstacleAvoidance", "ClosestObstacles", "closest_obstacles", "segment_closest_points",
            "KIND_NONE", "KIND_POINT",
@@ -276,19 +275,15 @@ class ObstacleAvoidance(Task):
                 J[row, 2 * j:2 * j + 2] -= s.r[row]
         return J
 
-    def _sparse_jacobian(self, s, exact):
-        J = _blocks_to_sparse(s.r, s.n, s.active)
-        if not exact or not s.active.size:
-            return J
-        c = s.closest
-        robot = c.kind[s.active] == KIND_ROBOT
-        if not robot.any():
-            return J
-        rows = np.flatnonzero(robot)
-        cross = _blocks_to_sparse(-s.r[rows], s.n, c.index[s.active[rows]])
-        pick = sparse.csr_array((np.ones(rows.size), (rows, np.arange(rows.size))),
-                                shape=(s.active.size, rows.size))
-        return (J + pick @ cross).tocsr()
+    def _coo(self, s, exact):
+        m = s.active.size
+        r, c, v = _blocks_to_coo(s.r, s.active)
+        if exact and m:
+            robot = np.flatnonzero(s.closest.kind[s.active] == KIND_ROBOT)
+            if robot.size:
+                r2, c2, v2 = _blocks_to_coo(-s.r[robot], s.closest.index[s.active[robot]], robot)
+                r, c, v = np.concatenate([r, r2]), np.concatenate([c, c2]), np.concatenate([v, v2])
+        return r, c, v, m
 
     def _active_vehicles(self, s, e, tolerance):
         mask = np.zeros(s.n, dtype=bool)

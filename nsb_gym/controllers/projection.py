@@ -19,7 +19,8 @@ Nothing of size (2n)^2 is built. The rows are split by structure:
   basis instead (:meth:`~nsb_gym.controllers.tasks.Task.null_basis`), and the other constraints
   are imposed inside that small basis.
 
-Rank decisions use singular values below ``rtol`` times the largest (or an absolute 1e-12).
+The projector is prepared once per configuration (:func:`null_projector`) and applied to any
+number of vectors. Rank decisions use singular values below ``rtol`` times the largest (or an absolute 1e-12).
 """
 
 from __future__ import annotations
@@ -31,20 +32,34 @@ from scipy.sparse.csgraph import connected_components
 from ._validate import as_positions, as_velocities
 from .errors import InvalidInput
 
-__all__ = ["augmented_jacobian", "augmented_null_project"]
+__all__ = ["augmented_jacobian", "augmented_null_project", "null_projector", "NullProjector"]
 
 _LOCAL_MAX_ROBOTS = 2  # rows touching more robots than this are handled as global rows
 _ABS_TOL = 1e-12
 
 
+def _entries(p, tasks, exact=True):
+    """Stacked nonzero entries (rows, cols, values, m) of the tasks' Jacobians."""
+    rs, cs, vs, m = [], [], [], 0
+    for t in tasks:
+        r, c, v, mt = t.jacobian_entries(p, exact=exact)
+        rs.append(np.asarray(r) + m)
+        cs.append(np.asarray(c))
+        vs.append(np.asarray(v, dtype=np.float64))
+        m += int(mt)
+    if not rs:
+        return np.zeros(0, int), np.zeros(0, int), np.zeros(0), 0
+    r, c, v = np.concatenate(rs), np.concatenate(cs), np.concatenate(vs)
+    keep = v != 0
+    return r[keep], c[keep], v[keep], m
+
+
 def augmented_jacobian(p, tasks, exact: bool = True):
-    """Sparse augmented Jacobian ``[J_1; ...; J_k]`` (CSR, (sum m_i, 2n)) of the tasks that have no
-    null basis; the exact derivatives by default (see :meth:`Task.sparse_jacobian`)."""
+    """Sparse augmented Jacobian ``[J_1; ...; J_k]`` (CSR, (sum m_i, 2n)); the exact derivatives by
+    default (see :meth:`Task.sparse_jacobian`)."""
     p = as_positions(p)
-    mats = [t.sparse_jacobian(p, exact=exact) for t in tasks]
-    if not mats:
-        return sparse.csr_array((0, p.size))
-    return sparse.vstack(mats, format="csr")
+    r, c, v, m = _entries(p, list(tasks), exact)
+    return sparse.csr_array((v, (r, c)), shape=(m, p.size))
 
 
 def _null_of(M: np.ndarray, rtol: float) -> np.ndarray:
@@ -58,63 +73,139 @@ def _null_of(M: np.ndarray, rtol: float) -> np.ndarray:
     return vt[rank:].T
 
 
-def _local_projector(J: sparse.csr_array, n: int, rtol: float):
-    """Return a function x (2n, c) -> P_L x for the local rows J (each touching <= 2 robots)."""
-    if J.shape[0] == 0:
-        return lambda x: x.copy()
-    coo = J.tocoo()
-    keep = coo.data != 0
-    r, col, val = coo.row[keep], coo.col[keep], coo.data[keep]
-    robot = col // 2
-    # robots linked by a row form a cluster
-    first = np.full(J.shape[0], -1)
-    first[r[::-1]] = robot[::-1]
-    links = sparse.coo_array((np.ones(r.size), (robot, first[r])), shape=(n, n))
-    n_comp, label = connected_components(links, directed=False)
-    size = np.bincount(label, minlength=n_comp)
-    cluster = label[robot]  # cluster of every entry
-    single = size[cluster] == 1
+class NullProjector:
+    """:math:`N_A` of a set of tasks at one configuration; build with :func:`null_projector`.
 
-    # single-robot clusters: 2x2 Gram per robot, projector onto its null space
-    proj1, robots1 = None, None
-    if single.any():
-        b = np.zeros((J.shape[0], 2))
-        np.add.at(b, (r[single], col[single] % 2), val[single])
-        rows1 = np.unique(r[single])
-        rob_of_row = first[rows1]
-        robots1, inv = np.unique(rob_of_row, return_inverse=True)
-        blocks = b[rows1]
-        grams = np.zeros((robots1.size, 2, 2))
-        np.add.at(grams, inv, blocks[:, :, None] * blocks[:, None, :])
-        w, u = np.linalg.eigh(grams)  # ascending eigenvalues
-        null_dir = (w <= np.maximum(_ABS_TOL, rtol * w[:, 1:2])).astype(float)
-        proj1 = np.einsum("kij,kj,klj->kil", u, null_dir, u)
+    Attributes:
+        n: robots; m: stacked rows of the row-type tasks.
+    """
 
-    # multi-robot clusters (mutual robot-robot rows): a small dense null basis each
-    clusters = []
-    multi = ~single
-    if multi.any():
-        order = np.argsort(cluster[multi], kind="stable")
-        mr, mc, mv, ml = r[multi][order], col[multi][order], val[multi][order], cluster[multi][order]
-        cuts = np.flatnonzero(np.diff(ml)) + 1
-        for er, ec, ev in zip(np.split(mr, cuts), np.split(mc, cuts), np.split(mv, cuts)):
-            rows_u, ri = np.unique(er, return_inverse=True)
-            cols_u, ci = np.unique(np.concatenate([2 * (ec // 2), 2 * (ec // 2) + 1]),
-                                   return_inverse=True)
-            block = np.zeros((rows_u.size, cols_u.size))
-            np.add.at(block, (ri, ci[:ec.size] + (ec % 2)), ev)
-            clusters.append((cols_u, _null_of(block, rtol)))
+    def __init__(self, n, rows, bases, rtol):
+        self.n = n
+        self.r, self.c, self.v, self.m = rows
+        self.rtol = rtol
+        self._basis = None
+        if bases:
+            B = bases[0]
+            for Bt in bases[1:]:
+                B = B @ _null_of(B - Bt @ (Bt.T @ B), rtol)
+            if self.m:
+                JB = np.zeros((self.m, B.shape[1]))
+                np.add.at(JB, self.r, self.v[:, None] * B[self.c])
+                B = B @ _null_of(JB, rtol)
+            self._basis = B
+            return
+        self._prepare_rows()
 
-    def apply(x):
+    # ---------------------------------------------------------------- row structure
+    def _prepare_rows(self):
+        n, r, c, v, m = self.n, self.r, self.c, self.v, self.m
+        robot = c // 2
+        pair = np.unique(r * n + robot)
+        n_rob = np.bincount(pair // n, minlength=m)  # robots touched per row
+        local_row = n_rob <= _LOCAL_MAX_ROBOTS
+        loc = local_row[r]
+        self._single = self._clusters = None
+        self._G = None
+        lr, lc, lv, lrob = r[loc], c[loc], v[loc], robot[loc]
+        if lr.size:
+            first = np.full(m, -1)
+            first[lr[::-1]] = lrob[::-1]
+            linked = lrob != first[lr]
+            if linked.any():
+                g = sparse.coo_array((np.ones(linked.sum()), (lrob[linked], first[lr][linked])),
+                                     shape=(n, n))
+                n_comp, label = connected_components(g, directed=False)
+            else:
+                n_comp, label = n, np.arange(n)
+            size = np.bincount(label, minlength=n_comp)
+            cl = label[lrob]
+            single = size[cl] == 1
+            if single.any():
+                b = np.zeros((m, 2))
+                np.add.at(b, (lr[single], lc[single] % 2), lv[single])
+                rows1 = np.unique(lr[single])
+                robots1, inv = np.unique(first[rows1], return_inverse=True)
+                blocks = b[rows1]
+                grams = np.zeros((robots1.size, 2, 2))
+                np.add.at(grams, inv, blocks[:, :, None] * blocks[:, None, :])
+                w, u = np.linalg.eigh(grams)  # ascending eigenvalues
+                null_dir = (w <= np.maximum(_ABS_TOL, self.rtol * w[:, 1:2])).astype(float)
+                self._single = (robots1, np.einsum("kij,kj,klj->kil", u, null_dir, u))
+            if (~single).any():
+                self._clusters = []
+                mr, mc, mv, ml = lr[~single], lc[~single], lv[~single], cl[~single]
+                order = np.argsort(ml, kind="stable")
+                mr, mc, mv, ml = mr[order], mc[order], mv[order], ml[order]
+                cuts = np.flatnonzero(np.diff(ml)) + 1
+                for er, ec, ev in zip(np.split(mr, cuts), np.split(mc, cuts), np.split(mv, cuts)):
+                    _, ri = np.unique(er, return_inverse=True)
+                    rob = np.unique(ec // 2)
+                    cols = np.stack([2 * rob, 2 * rob + 1], axis=1).reshape(-1)
+                    block = np.zeros((ri.max() + 1, cols.size))
+                    np.add.at(block, (ri, np.searchsorted(cols, ec)), ev)
+                    self._clusters.append((cols, _null_of(block, self.rtol)))
+        if not local_row.all():
+            gl = ~loc
+            grows, gidx = np.unique(r[gl], return_inverse=True)
+            G = np.zeros((grows.size, 2 * n))
+            np.add.at(G, (gidx, c[gl]), v[gl])
+            A = self._local(G.T)  # (2n, g)
+            self._G = A
+
+    def _local(self, x):
+        """P_L x for x (2n, k)."""
         y = x.copy()
-        if robots1 is not None:
-            y3 = y.reshape(n, 2, -1)
-            y3[robots1] = np.einsum("kij,kjc->kic", proj1, x.reshape(n, 2, -1)[robots1])
-        for cols, B in clusters:
-            y[cols] = B @ (B.T @ x[cols])
+        if self._single is not None:
+            robots1, proj1 = self._single
+            n = self.n
+            y.reshape(n, 2, -1)[robots1] = np.einsum("kij,kjc->kic", proj1,
+                                                     x.reshape(n, 2, -1)[robots1])
+        if self._clusters:
+            for cols, B in self._clusters:
+                y[cols] = B @ (B.T @ x[cols])
         return y
 
-    return apply
+    # ---------------------------------------------------------------- public
+    def project(self, v) -> np.ndarray:
+        """:math:`N_A v` for velocities v (n, 2)."""
+        x = np.asarray(v, dtype=np.float64).reshape(-1)
+        if self._basis is not None:
+            return (self._basis @ (self._basis.T @ x)).reshape(self.n, 2)
+        y = self._local(x[:, None])[:, 0]
+        if self._G is not None:
+            A = self._G
+            coef, *_ = np.linalg.lstsq(A, y, rcond=self.rtol)
+            y = y - A @ coef
+        return y.reshape(self.n, 2)
+
+    def rows_times(self, v) -> np.ndarray:
+        """:math:`J_A v` (m,) of the row-type tasks for velocities v (n, 2) (O(nnz))."""
+        x = np.asarray(v, dtype=np.float64).reshape(-1)
+        return np.bincount(self.r, weights=self.v * x[self.c], minlength=self.m)
+
+    def violation(self, v) -> float:
+        """How far v (n, 2) is from the protected null space: ``max |J_A v|`` over the rows, or
+        ``|v - N_A v|_inf`` for basis-type tasks."""
+        out = 0.0
+        if self.m:
+            out = float(np.abs(self.rows_times(v)).max())
+        if self._basis is not None:
+            out = max(out, float(np.abs(np.asarray(v).reshape(-1) - self.project(v).reshape(-1)).max()))
+        return out
+
+
+def null_projector(p, tasks, rtol: float = 1e-9) -> NullProjector:
+    """Prepare :math:`N_A` of ``tasks`` at positions ``p`` (n, 2) (see the module docstring)."""
+    p = as_positions(p)
+    if not (isinstance(rtol, (int, float, np.floating)) and np.isfinite(rtol) and 0 < rtol < 1):
+        raise InvalidInput(f"rtol: expected a float in (0, 1), got {rtol!r}")
+    tasks = list(tasks)
+    bases, row_tasks = [], []
+    for t in tasks:
+        b = t.null_basis(p)
+        (row_tasks if b is None else bases).append(t if b is None else b)
+    return NullProjector(p.shape[0], _entries(p, row_tasks), bases, float(rtol))
 
 
 def augmented_null_project(p, tasks, v, rtol: float = 1e-9) -> np.ndarray:
@@ -133,32 +224,5 @@ def augmented_null_project(p, tasks, v, rtol: float = 1e-9) -> np.ndarray:
         :math:`J_i N_A v = 0` for every task i. O(n) for the missions' tasks.
     """
     p = as_positions(p)
-    n = p.shape[0]
-    v = as_velocities(v, n)
-    if not (np.isfinite(rtol) and 0 < rtol < 1):
-        raise InvalidInput(f"rtol: expected a float in (0, 1), got {rtol}")
-    tasks = list(tasks)
-    bases = [b for b in (t.null_basis(p) for t in tasks) if b is not None]
-    row_tasks = [t for t in tasks if t.null_basis(p) is None]
-    J = augmented_jacobian(p, row_tasks)
-    x = v.reshape(-1)
-    if bases:
-        # intersect the small bases, then impose the row constraints inside the basis
-        B = bases[0]
-        for Bt in bases[1:]:
-            B = B @ _null_of(B - Bt @ (Bt.T @ B), rtol)
-        if J.shape[0]:
-            B = B @ _null_of(np.asarray(J @ B), rtol)
-        return (B @ (B.T @ x)).reshape(n, 2)
-    if J.shape[0] == 0:
-        return v.copy()
-    touch = np.diff(J.indptr)  # nonzeros per row = 2 x robots touched (at most)
-    local = touch <= 2 * _LOCAL_MAX_ROBOTS
-    PL = _local_projector(J[np.flatnonzero(local)], n, rtol)
-    y = PL(x[:, None])[:, 0]
-    if local.all():
-        return y.reshape(n, 2)
-    G = J[np.flatnonzero(~local)].toarray()  # (g, 2n), g small
-    A = PL(G.T)  # (2n, g)
-    c, *_ = np.linalg.lstsq(A, y, rcond=rtol)
-    return (y - A @ c).reshape(n, 2)
+    v = as_velocities(v, p.shape[0])
+    return null_projector(p, tasks, rtol).project(v)

@@ -116,7 +116,14 @@ class Task:
         inverts (:meth:`jacobian`). They differ only for :class:`ObstacleAvoidance` (cross terms
         of robot-robot rows).
         """
-        return self._sparse_jacobian(self._prepare(as_positions(p)), bool(exact))
+        s = self._prepare(as_positions(p))
+        r, c, v, m = self._coo(s, bool(exact))
+        return sparse.csr_array((v, (r, c)), shape=(m, 2 * self._n(s)))
+
+    def jacobian_entries(self, p, exact: bool = True):
+        """Nonzero entries of :meth:`sparse_jacobian` as plain arrays ``(rows, cols, values, m)``
+        (no SciPy object: the cheap form the residual projection uses every step)."""
+        return self._coo(self._prepare(as_positions(p)), bool(exact))
 
     def null_basis(self, p):
         """Orthonormal basis (2n, q) of the null space of J for tasks whose rows span almost all
@@ -152,9 +159,11 @@ class Task:
             x = x + as_vector(sigma_d_dot, m, "sigma_d_dot", allow_scalar=self.scalar_sigma_ok)
         return self._pinv(state, x), sig, e
 
-    def _sparse_jacobian(self, state, exact: bool):
+    def _coo(self, state, exact: bool):
         # tasks with a few dense rows (barycenter, variance, perimeter): O(m n) entries
-        return sparse.csr_array(self._jacobian(state))
+        J = self._jacobian(state)
+        r, c = np.nonzero(J)
+        return r, c, J[r, c], J.shape[0]
 
     def _active_vehicles(self, state, e: np.ndarray, tolerance: float) -> np.ndarray:
         """Vehicles this task acts on in the layered baseline: all while |e| > tolerance."""
@@ -165,12 +174,14 @@ class Task:
         return f"{type(self).__name__}(gain={self._gain!r})"
 
 
-def _blocks_to_sparse(rows: np.ndarray, n: int, which=None):
-    """CSR (k, 2n) with row r holding rows[r] (2,) at the columns of vehicle which[r] (default r)."""
-    which = np.arange(rows.shape[0]) if which is None else np.asarray(which)
+def _blocks_to_coo(rows: np.ndarray, which=None, row_ids=None):
+    """Entries (r, c, v) of row ``row_ids[k]`` holding rows[k] (2,) at vehicle which[k]'s columns
+    (defaults: k)."""
     k = rows.shape[0]
-    cols = np.stack([2 * which, 2 * which + 1], axis=1).reshape(-1)
-    return sparse.csr_array((rows.reshape(-1), cols, np.arange(0, 2 * k + 1, 2)), shape=(k, 2 * n))
+    which = np.arange(k) if which is None else np.asarray(which)
+    row_ids = np.arange(k) if row_ids is None else np.asarray(row_ids)
+    return (np.repeat(row_ids, 2), np.stack([2 * which, 2 * which + 1], axis=1).reshape(-1),
+            rows.reshape(-1))
 
 
 def _blocks_to_dense(rows: np.ndarray, n: int) -> np.ndarray:
@@ -401,8 +412,8 @@ class Circle(Task):
     def _jacobian(self, s):
         return _blocks_to_dense(s.d, s.n)
 
-    def _sparse_jacobian(self, s, exact):
-        return _blocks_to_sparse(s.d, s.n)
+    def _coo(self, s, exact):
+        return (*_blocks_to_coo(s.d), s.n)
 
     def _active_vehicles(self, s, e, tolerance):
         return np.abs(e) > tolerance

@@ -28,7 +28,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
-from ..controllers.projection import augmented_jacobian, augmented_null_project
+from ..controllers.projection import null_projector
 
 __all__ = ["ResidualNSB", "ResidualNSBParallel", "ResidualCore", "PROJECTIONS", "SATURATIONS"]
 
@@ -125,24 +125,17 @@ class ResidualCore:
         d = np.zeros_like(e)
         d[alive] = self.scale * np.clip(residual[alive], -1.0, 1.0)
         tasks = self.protected_tasks()
-        p = sim.snap.positions
-        if tasks:
-            d[alive] = augmented_null_project(p, tasks, d[alive])
-        if self.saturation == "uniform":
-            u = e + _uniform_factor(e, d) * d
-            norm = np.hypot(u[:, 0], u[:, 1])
-            u = np.where(norm[:, None] > 1.0, u / np.maximum(norm, 1e-300)[:, None], u)
-        else:
-            u = e + d
-            norm = np.hypot(u[:, 0], u[:, 1])
-            u = np.where(norm[:, None] > 1.0, u / np.maximum(norm, 1e-300)[:, None], u)
-        saturated = bool(np.any(np.hypot(*(e + d).T) > 1.0 + 1e-12))
-        violation = 0.0
-        if tasks:
-            J = augmented_jacobian(p, tasks)
-            if J.shape[0]:
-                violation = float(np.abs(J @ (u - e)[alive].reshape(-1)).max())
-        broken = bool(tasks) and violation > _BROKEN_TOL
+        proj = null_projector(sim.snap.positions, tasks) if tasks else None
+        if proj is not None:
+            d[alive] = proj.project(d[alive])
+        s = e + d
+        saturated = bool(np.any(np.einsum("ij,ij->i", s, s) > 1.0 + 1e-12))
+        if saturated and self.saturation == "uniform":
+            s = e + _uniform_factor(e, d) * d
+        norm = np.hypot(s[:, 0], s[:, 1])
+        u = np.where(norm[:, None] > 1.0, s / np.maximum(norm, 1e-300)[:, None], s)
+        violation = proj.violation((u - e)[alive]) if proj is not None else 0.0
+        broken = proj is not None and violation > _BROKEN_TOL
         self.n_broken += int(broken)
         report = {"expert_action": e.copy(), "residual": residual.copy(), "applied_action": u.copy(),
                   "null_violation": violation, "projection_broken": broken, "saturated": saturated}

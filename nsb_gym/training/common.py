@@ -1,0 +1,96 @@
+"""Environment construction shared by training and evaluation (needs the ``train`` extra).
+
+A *run spec* is the JSON-able dict saved as ``config.json`` in every run folder; it fully
+describes how to rebuild the training environment:
+
+* ``env``: a registered Gymnasium id (``nsb_gym/RigidFormation-v0`` ...);
+* ``env_kwargs``: constructor kwargs of the mission (``variant``, ``duration``, ...);
+* ``residual``: None (the policy commands the robots directly, "PPO from scratch") or the
+  :class:`~nsb_gym.wrappers.ResidualNSB` kwargs (``scale``, ``project``, ``levels``,
+  ``saturation``, ``expert_in_obs``);
+* ``multiagent``: False (one centralized policy, the Gymnasium id) or True (one policy shared by
+  all agents of the PettingZoo env through :class:`~nsb_gym.wrappers.SharedPolicyVecEnv`).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+
+import gymnasium as gym
+
+from ..envs.registry import GYM_IDS, load
+
+__all__ = ["make_gym_env", "make_parallel_env", "make_vec_env", "load_spec", "label_of"]
+
+
+def _check_id(env_id: str) -> str:
+    import nsb_gym  # noqa: F401  (registers the ids)
+
+    if env_id not in GYM_IDS:
+        raise ValueError(f"env: {env_id!r} is not an nsb_gym id; expected one of {sorted(GYM_IDS)}")
+    return GYM_IDS[env_id]
+
+
+def make_gym_env(spec: dict, render_mode=None):
+    """The centralized env of a run spec, residual-wrapped if the spec says so."""
+    from ..wrappers import ResidualNSB
+
+    _check_id(spec["env"])
+    env = gym.make(spec["env"], render_mode=render_mode, **spec.get("env_kwargs", {}))
+    if spec.get("residual") is not None:
+        env = ResidualNSB(env, **spec["residual"])
+    return env
+
+
+def make_parallel_env(spec: dict, render_mode=None):
+    """The PettingZoo env of a run spec, residual-wrapped if the spec says so."""
+    from ..wrappers import ResidualNSBParallel
+
+    mission = _check_id(spec["env"])
+    env = load(mission).parallel_env(render_mode=render_mode, **spec.get("env_kwargs", {}))
+    if spec.get("residual") is not None:
+        env = ResidualNSBParallel(env, **spec["residual"])
+    return env
+
+
+def make_vec_env(spec: dict, n_envs: int, seed: int, vec: str = "dummy", monitor_path=None):
+    """SB3 VecEnv of ``n_envs`` copies (``vec`` "dummy" or "subproc"), with a VecMonitor.
+
+    Multi-agent specs give ``n_envs * n_robots`` entries (one per agent, shared policy).
+    """
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
+
+    from ..wrappers import SharedPolicyVecEnv
+
+    if vec not in ("dummy", "subproc"):
+        raise ValueError(f"vec: expected 'dummy' or 'subproc', got {vec!r}")
+    if n_envs < 1:
+        raise ValueError(f"n_envs: expected >= 1, got {n_envs}")
+    if spec.get("multiagent"):
+        if vec != "dummy":
+            raise ValueError("vec: the multi-agent adapter steps its copies in-process; use 'dummy'")
+        venv = SharedPolicyVecEnv([lambda: make_parallel_env(spec)] * n_envs)
+    else:
+        fns = [lambda: make_gym_env(spec)] * n_envs
+        venv = SubprocVecEnv(fns) if vec == "subproc" else DummyVecEnv(fns)
+    venv.seed(seed)
+    return VecMonitor(venv, filename=monitor_path)
+
+
+def load_spec(model_path: str) -> dict:
+    """The run spec (``config.json``) beside a saved ``model.zip``."""
+    folder = os.path.dirname(os.path.abspath(model_path))
+    path = os.path.join(folder, "config.json")
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"{path}: no run config beside the model (train with ppo_residual.py)")
+    with open(path) as f:
+        return json.load(f)
+
+
+def label_of(spec: dict) -> str:
+    """Method label of a trained run: ``ppo_residual_null``, ``ppo_residual_none``, ``ppo_scratch``
+    (``_ma`` suffix for shared multi-agent policies)."""
+    r = spec.get("residual")
+    base = "ppo_scratch" if r is None else f"ppo_residual_{r.get('project', 'null')}"
+    return base + ("_ma" if spec.get("multiagent") else "")

@@ -1,0 +1,170 @@
+"""PPO (Stable-Baselines3) on any nsb_gym id, learning a residual on top of NSB or from scratch.
+
+``python train/ppo_residual.py --env nsb_gym/RigidFormation-v0`` (or ``nsb-gym train ...``) trains
+with the defaults below on 2 CPU cores and writes a run folder::
+
+    DIR/config.json       run spec (env, kwargs, residual, PPO settings, versions) for evaluate.py
+    DIR/model.zip         final policy            DIR/vecnormalize.pkl   normalization statistics
+    DIR/monitor.csv       training episodes       DIR/eval/              evaluations.npz, best_model.zip
+    DIR/checkpoints/      periodic checkpoints    DIR/tb/                TensorBoard logs
+
+The residual policy starts from the expert: SB3 initialises the action head with gain 0.01 (mean
+residual ~ 0), and ``--log-std-init`` (default -1.0 for residuals) keeps the initial exploration
+noise at ~0.37 * scale, so early episodes are near-NSB rather than random.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+
+__all__ = ["build_parser", "train", "main"]
+
+DEFAULTS = dict(timesteps=200_000, n_envs=4, seed=0, residual_scale=0.3, project="null",
+                n_steps=256, batch_size=256, n_epochs=5, learning_rate=3e-4, gamma=0.99,
+                gae_lambda=0.95, ent_coef=0.0, clip_range=0.2, net_arch="64,64")
+
+
+def build_parser(prog="ppo_residual.py") -> argparse.ArgumentParser:
+    """Command-line options of the trainer (``--help`` lists them with their defaults)."""
+    ap = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    d = DEFAULTS
+    ap.add_argument("--env", default="nsb_gym/RigidFormation-v0", help="registered nsb_gym id")
+    ap.add_argument("--variant", default=None, help="mission variant, e.g. hard (default: the mission's)")
+    ap.add_argument("--env-kwargs", default="{}", help="JSON dict of extra mission kwargs")
+    ap.add_argument("--timesteps", type=int, default=d["timesteps"])
+    ap.add_argument("--n-envs", type=int, default=d["n_envs"])
+    ap.add_argument("--vec", choices=["dummy", "subproc"], default="dummy",
+                    help="vectorization (on 2 cores dummy is as fast and starts instantly)")
+    ap.add_argument("--seed", type=int, default=d["seed"])
+    ap.add_argument("--out", default=None, help="run folder (default runs/<env>-<mode>-s<seed>)")
+    res = ap.add_mutually_exclusive_group()
+    res.add_argument("--no-residual", action="store_true", help="PPO from scratch (no NSB expert)")
+    ap.add_argument("--residual-scale", type=float, default=d["residual_scale"],
+                    help="largest residual per axis, in action units (fraction of max speed)")
+    ap.add_argument("--project", choices=["null", "none"], default=d["project"])
+    ap.add_argument("--levels", type=int, default=None,
+                    help="protected priority levels (default: all active tasks but the lowest)")
+    ap.add_argument("--saturation", choices=["robot", "uniform"], default="robot")
+    ap.add_argument("--no-expert-obs", action="store_true", help="do not append the expert action")
+    ap.add_argument("--multiagent", action="store_true",
+                    help="one policy shared by all agents of the PettingZoo env")
+    ap.add_argument("--vecnormalize", action=argparse.BooleanOptionalAction, default=True,
+                    help="normalize observations and rewards")
+    ap.add_argument("--n-steps", type=int, default=d["n_steps"])
+    ap.add_argument("--batch-size", type=int, default=d["batch_size"])
+    ap.add_argument("--n-epochs", type=int, default=d["n_epochs"])
+    ap.add_argument("--learning-rate", type=float, default=d["learning_rate"])
+    ap.add_argument("--gamma", type=float, default=d["gamma"])
+    ap.add_argument("--gae-lambda", type=float, default=d["gae_lambda"])
+    ap.add_argument("--ent-coef", type=float, default=d["ent_coef"])
+    ap.add_argument("--clip-range", type=float, default=d["clip_range"])
+    ap.add_argument("--log-std-init", type=float, default=None,
+                    help="initial log std of the policy (default -1.0 residual, 0.0 scratch)")
+    ap.add_argument("--net-arch", default=d["net_arch"], help="hidden sizes, comma separated")
+    ap.add_argument("--eval-freq", type=int, default=20_000, help="timesteps between evaluations (0: off)")
+    ap.add_argument("--eval-episodes", type=int, default=2)
+    ap.add_argument("--checkpoint-freq", type=int, default=50_000, help="timesteps between checkpoints (0: off)")
+    ap.add_argument("--tensorboard", action=argparse.BooleanOptionalAction, default=True)
+    ap.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True)
+    ap.add_argument("--torch-threads", type=int, default=1)
+    return ap
+
+
+def _spec(args) -> dict:
+    env_kwargs = json.loads(args.env_kwargs)
+    if not isinstance(env_kwargs, dict):
+        raise ValueError(f"--env-kwargs: expected a JSON object, got {args.env_kwargs!r}")
+    if args.variant is not None:
+        env_kwargs["variant"] = args.variant
+    residual = None
+    if not args.no_residual:
+        residual = dict(scale=args.residual_scale, project=args.project, levels=args.levels,
+                        saturation=args.saturation, expert_in_obs=not args.no_expert_obs)
+    return {"env": args.env, "env_kwargs": env_kwargs, "residual": residual,
+            "multiagent": bool(args.multiagent)}
+
+
+def _default_out(spec, seed):
+    from .common import label_of
+
+    name = spec["env"].split("/")[-1]
+    variant = spec["env_kwargs"].get("variant", "default")
+    return os.path.join("runs", f"{name}-{variant}-{label_of(spec)}-s{seed}")
+
+
+def train(args) -> dict:
+    """Train from parsed ``args`` (see :func:`build_parser`); returns a summary dict."""
+    import numpy as np
+    import stable_baselines3 as sb3
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from .common import label_of, make_vec_env
+
+    if args.timesteps < 1:
+        raise ValueError(f"--timesteps: expected >= 1, got {args.timesteps}")
+    torch.set_num_threads(max(1, args.torch_threads))
+    spec = _spec(args)
+    out = args.out or _default_out(spec, args.seed)
+    os.makedirs(out, exist_ok=True)
+    venv = make_vec_env(spec, args.n_envs, args.seed, args.vec,
+                        monitor_path=os.path.join(out, "monitor.csv"))
+    eval_env = make_vec_env(spec, 1, args.seed + 10_000)
+    if args.vecnormalize:
+        venv = VecNormalize(venv, norm_obs=True, norm_reward=True, gamma=args.gamma)
+        eval_env = VecNormalize(eval_env, norm_obs=True, norm_reward=False, training=False)
+    log_std = args.log_std_init if args.log_std_init is not None else (-1.0 if spec["residual"] else 0.0)
+    arch = [int(x) for x in args.net_arch.split(",") if x]
+    n_entries = venv.num_envs
+    batch = min(args.batch_size, args.n_steps * n_entries)
+    model = PPO("MlpPolicy", venv, n_steps=args.n_steps, batch_size=batch, n_epochs=args.n_epochs,
+                learning_rate=args.learning_rate, gamma=args.gamma, gae_lambda=args.gae_lambda,
+                ent_coef=args.ent_coef, clip_range=args.clip_range, seed=args.seed, device="cpu",
+                policy_kwargs=dict(net_arch=arch, log_std_init=log_std),
+                tensorboard_log=os.path.join(out, "tb") if args.tensorboard else None, verbose=0)
+    callbacks = []
+    if args.eval_freq > 0:
+        callbacks.append(EvalCallback(eval_env, n_eval_episodes=args.eval_episodes,
+                                      eval_freq=max(1, args.eval_freq // n_entries),
+                                      best_model_save_path=os.path.join(out, "eval"),
+                                      log_path=os.path.join(out, "eval"), deterministic=True))
+    if args.checkpoint_freq > 0:
+        callbacks.append(CheckpointCallback(max(1, args.checkpoint_freq // n_entries),
+                                            os.path.join(out, "checkpoints"), name_prefix="model"))
+    config = dict(spec, ppo={k: getattr(args, k) for k in (
+        "timesteps", "n_envs", "vec", "seed", "vecnormalize", "n_steps", "n_epochs",
+        "learning_rate", "gamma", "gae_lambda", "ent_coef", "clip_range", "net_arch")},
+        batch_size=batch, log_std_init=log_std, label=label_of(spec),
+        versions={"python": platform.python_version(), "torch": torch.__version__,
+                  "stable_baselines3": sb3.__version__, "numpy": np.__version__})
+    with open(os.path.join(out, "config.json"), "w") as f:
+        json.dump(config, f, indent=2)
+    t0 = time.perf_counter()
+    model.learn(args.timesteps, callback=CallbackList(callbacks), progress_bar=args.progress,
+                tb_log_name="ppo")
+    wall = time.perf_counter() - t0
+    model.save(os.path.join(out, "model.zip"))
+    if args.vecnormalize:
+        venv.save(os.path.join(out, "vecnormalize.pkl"))
+    venv.close()
+    eval_env.close()
+    summary = {"out": out, "label": config["label"], "timesteps": int(model.num_timesteps),
+               "wall_s": round(wall, 1), "steps_per_s": round(model.num_timesteps / wall, 1)}
+    with open(os.path.join(out, "summary.json"), "w") as f:
+        json.dump(summary, f, indent=2)
+    return summary
+
+
+def main(argv=None) -> int:
+    """Entry point of ``train/ppo_residual.py`` and ``nsb-gym train``."""
+    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    args = build_parser().parse_args(argv)
+    print(json.dumps(train(args), indent=2))
+    return 0
