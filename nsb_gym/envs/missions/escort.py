@@ -24,7 +24,9 @@ Variants
 Agent features (entries 7-10): barycenter error (2, m), the agent's circle error r - |p_i - c|
 (1, m) and the perimeter error n l - sigma_p (1, m).
 
-Reward: ``-(|e_b| / 0.1 + 0.5 max_i |e_c,i| / 0.1 + 0.25 |e_p| / 0.4) - contact_penalty * contacts``.
+Reward: ``-(|e_b| / 0.1 + 0.5 max_i |e_c,i| / 0.1 + 0.25 |e_p| / 0.4 + 0.25 e_s / 0.05)
+- contact_penalty * contacts`` with ``e_s`` the largest side-length error (m), the quantity the
+success test reads (the perimeter task alone fixes only the total length).
 Success: every robot within 0.03 m of the radius and every side within 0.05 m of l.
 ``target_position`` (2,) m is exposed on the unwrapped env.
 Version history: v0, initial release.
@@ -82,8 +84,10 @@ class EscortScenario(Scenario):
                         "static": {"loss_time": None, "return_time": None, "pushes": ()}}
     n_features = 4
     has_target = True
-    reward_weights = {"obstacle": 1.0, "barycenter": 1.0, "circle": 0.5, "perimeter": 0.25}
-    error_scales = {"obstacle": 0.05, "barycenter": 0.1, "circle": 0.1, "perimeter": 0.4}
+    reward_weights = {"obstacle": 1.0, "barycenter": 1.0, "circle": 0.5, "perimeter": 0.25,
+                      "sides": 0.25}
+    error_scales = {"obstacle": 0.05, "barycenter": 0.1, "circle": 0.1, "perimeter": 0.4,
+                    "sides": 0.05}
 
     def __init__(self, cfg):
         super().__init__(cfg)
