@@ -1,4 +1,13 @@
-"""Command line: ``nsb-gym demo MISSION [--variant V] [--method M] [--seed S] [--out DIR]``."""
+"""Command line of the ``nsb-gym`` console script.
+
+* ``nsb-gym demo MISSION [--variant V] [--method M] [--seed S] [--out DIR]``: run an expert, write a
+  GIF and a thesis-style figure;
+* ``nsb-gym train ...``: the options of ``train/ppo_residual.py`` (:mod:`nsb_gym.training.ppo`);
+* ``nsb-gym evaluate ...``: the options of ``train/evaluate.py``
+  (:mod:`nsb_gym.training.evaluate`).
+
+``train`` and ``evaluate`` need the ``train`` extra.
+"""
 
 from __future__ import annotations
 
@@ -15,8 +24,20 @@ __all__ = ["main"]
 def main(argv=None) -> int:
     """Entry point of the ``nsb-gym`` console script."""
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in ("train", "evaluate"):
+        # the training tools own their option parsers; forward everything after the subcommand
+        if argv[0] == "train":
+            from .training.ppo import main as run
+        else:
+            from .training.evaluate import main as run
+        return run(argv[1:], prog=f"nsb-gym {argv[0]}")
     ap = argparse.ArgumentParser(prog="nsb-gym", description="NSB multi-robot missions (Arrichiello 2006)")
     sub = ap.add_subparsers(dest="cmd", required=True)
+    sub.add_parser("train", help="PPO on a mission, residual on NSB or from scratch (see 'nsb-gym train --help')",
+                   add_help=False)
+    sub.add_parser("evaluate", help="NSB vs baselines vs PPO runs on the same seeds (see 'nsb-gym evaluate --help')",
+                   add_help=False)
     d = sub.add_parser("demo", help="run an expert on a mission; write a GIF and a thesis-style figure")
     d.add_argument("mission", choices=sorted(MISSIONS))
     d.add_argument("--variant", default=None)

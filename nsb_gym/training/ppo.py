@@ -162,9 +162,9 @@ def train(args) -> dict:
     return summary
 
 
-def main(argv=None) -> int:
+def main(argv=None, prog="ppo_residual.py") -> int:
     """Entry point of ``train/ppo_residual.py`` and ``nsb-gym train``."""
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-    args = build_parser().parse_args(argv)
+    args = build_parser(prog).parse_args(argv)
     print(json.dumps(train(args), indent=2))
     return 0

@@ -1,0 +1,369 @@
+"""Expert-vs-learned evaluation on the same seeds: NSB, layered, motor schema, zero residual and
+trained PPO runs (residual null-projected or not, from scratch).
+
+``python train/evaluate.py --env ID --model DIR/model.zip [--model ...] --episodes N --out DIR``
+(or ``nsb-gym evaluate ...``) writes to ``--out``::
+
+    results.md    the table (mean and 95 % interval over episodes)   results.csv  the same, CSV
+    episodes.csv  one row per method and episode                     figure.png   matplotlib summary
+    side_by_side.gif  NSB (left) vs the first model (right) on the first seed
+
+Metrics per episode:
+
+* ``return``: the sum of the mission's rewards;
+* ``final_<task>``: each task error (priority order, the mission's ``info["task_errors"]``),
+  averaged over the last ``final_window`` seconds (default 5 s) so that measurement noise does not
+  decide the number;
+* ``collisions``: contacts over the episode; ``min_separation``: the smallest surface gap (m);
+* ``time_to_success``: the first time (s) from which the mission's success flag holds for
+  ``hold`` seconds (default 1 s) in a row, NaN if never; ``success``: whether that happened.
+
+The 95 % interval is the Student t half-width ``t(0.975, N-1) s / sqrt(N)``; time to success is
+averaged over the successful episodes only (their count is the success rate).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["build_parser", "evaluate", "main", "run_episode", "EXPERTS"]
+
+EXPERTS = ("nsb", "layered", "motor_schema")
+
+
+@dataclass
+class Episode:
+    """Per-step record of one episode."""
+
+    method: str
+    seed: int
+    times: list = field(default_factory=list)
+    rewards: list = field(default_factory=list)
+    errors: list = field(default_factory=list)  # list of dicts
+    success: list = field(default_factory=list)
+    min_sep: list = field(default_factory=list)
+    collisions: int = 0
+    frames: list = field(default_factory=list)
+
+    def metrics(self, final_window=5.0, hold=1.0) -> dict:
+        t = np.asarray(self.times)
+        names = list(self.errors[0]) if self.errors else []
+        last = t >= (t[-1] - final_window + 1e-9) if t.size else np.zeros(0, bool)
+        out = {"method": self.method, "seed": self.seed, "return": float(np.sum(self.rewards))}
+        for k in names:
+            out[f"final_{k}"] = float(np.mean([e[k] for e, keep in zip(self.errors, last) if keep]))
+        out["collisions"] = int(self.collisions)
+        out["min_separation"] = float(np.min(self.min_sep)) if self.min_sep else float("nan")
+        dt = float(t[1] - t[0]) if t.size > 1 else 0.1
+        need = max(1, int(round(hold / dt)))
+        run, tts = 0, float("nan")
+        for i, ok in enumerate(self.success):
+            run = run + 1 if ok else 0
+            if run >= need:
+                tts = float(t[i - need + 1])
+                break
+        out["time_to_success"] = tts
+        out["success"] = bool(np.isfinite(tts))
+        return out
+
+
+# ---------------------------------------------------------------------- policies
+class _ModelPolicy:
+    """A saved PPO run: model, its run spec and (optionally) its normalization statistics."""
+
+    def __init__(self, model_path):
+        from stable_baselines3 import PPO
+
+        from .common import label_of, load_spec
+
+        self.spec = load_spec(model_path)
+        self.label = label_of(self.spec)
+        self.model = PPO.load(model_path, device="cpu")
+        self.obs_rms = None
+        vn = os.path.join(os.path.dirname(os.path.abspath(model_path)), "vecnormalize.pkl")
+        if os.path.exists(vn):
+            import pickle
+
+            with open(vn, "rb") as f:
+                stats = pickle.load(f)
+            self.obs_rms, self.clip_obs, self.eps = stats.obs_rms, stats.clip_obs, stats.epsilon
+
+    def act(self, obs):
+        obs = np.asarray(obs, np.float32)
+        if self.obs_rms is not None:
+            obs = np.clip((obs - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + self.eps),
+                          -self.clip_obs, self.clip_obs).astype(np.float32)
+        a, _ = self.model.predict(obs, deterministic=True)
+        return a
+
+
+def run_episode(method, spec, seed, policy=None, render=False, record_every=2, max_frames=400):
+    """Run one episode of ``method`` (an expert name, ``zero_residual`` or a model's label with
+    ``policy``) on the env described by ``spec``; returns an :class:`Episode`."""
+    from .common import make_gym_env, make_parallel_env
+
+    ep = Episode(method, seed)
+    mode = "rgb_array" if render else None
+    multi = policy is not None and policy.spec.get("multiagent")
+    if multi:
+        env = make_parallel_env(dict(policy.spec, env_kwargs=spec["env_kwargs"]), render_mode=mode)
+        obs, infos = env.reset(seed=seed)
+        agents = list(env.possible_agents)
+    else:
+        if method in EXPERTS:
+            s = dict(spec, residual=None)
+        elif method == "zero_residual":
+            s = dict(spec, residual=spec.get("residual") or {})
+        else:
+            s = dict(policy.spec, env_kwargs=spec["env_kwargs"])
+        env = make_gym_env(s, render_mode=mode)
+        obs, info = env.reset(seed=seed)
+    step = 0
+    while True:
+        if render and step % record_every == 0 and len(ep.frames) < max_frames:
+            ep.frames.append(env.render())
+        if multi:
+            acts = policy.act(np.stack([obs[a] for a in agents]))
+            obs, rew, terms, truncs, infos = env.step({a: acts[i] for i, a in enumerate(agents)
+                                                       if a in env.agents})
+            info, r = infos[agents[0]], rew[agents[0]]
+            done = not env.agents
+        else:
+            if method in EXPERTS:
+                a = env.unwrapped.expert_action(method)
+            elif method == "zero_residual":
+                a = np.zeros(env.action_space.shape, np.float32)
+            else:
+                a = policy.act(obs)
+            obs, r, term, trunc, info = env.step(a)
+            done = term or trunc
+        ep.times.append(float(info["sim_time"]))
+        ep.rewards.append(float(r))
+        ep.errors.append(dict(info["task_errors"]))
+        ep.success.append(bool(info["success"]))
+        ep.min_sep.append(float(info["min_separation"]))
+        ep.collisions = int(info["collisions"])
+        step += 1
+        if done:
+            break
+    env.close()
+    return ep
+
+
+# ---------------------------------------------------------------------- aggregation
+def _ci(x):
+    from scipy import stats
+
+    x = np.asarray([v for v in x if np.isfinite(v)], float)
+    if x.size == 0:
+        return float("nan"), float("nan"), 0
+    if x.size == 1:
+        return float(x[0]), float("nan"), 1
+    half = stats.t.ppf(0.975, x.size - 1) * x.std(ddof=1) / np.sqrt(x.size)
+    return float(x.mean()), float(half), int(x.size)
+
+
+def aggregate(rows) -> list:
+    """One summary dict per method: ``<metric>_mean``, ``<metric>_ci95``, success rate."""
+    methods = list(dict.fromkeys(r["method"] for r in rows))
+    keys = [k for k in rows[0] if k not in ("method", "seed", "success")]
+    out = []
+    for m in methods:
+        rs = [r for r in rows if r["method"] == m]
+        d = {"method": m, "episodes": len(rs), "success_rate": float(np.mean([r["success"] for r in rs]))}
+        for k in keys:
+            mean, half, cnt = _ci([r[k] for r in rs])
+            d[f"{k}_mean"], d[f"{k}_ci95"] = mean, half
+            if k == "time_to_success":
+                d["n_success"] = cnt
+        out.append(d)
+    return out
+
+
+def _fmt(mean, half, digits=3):
+    if not np.isfinite(mean):
+        return "n/a"
+    if not np.isfinite(half):
+        return f"{mean:.{digits}g}"
+    return f"{mean:.{digits}g} ± {half:.2g}"
+
+
+def markdown_table(summary, title="") -> str:
+    """The summary as a markdown table (mean ± 95 % half-width)."""
+    err_keys = [k[:-5] for k in summary[0] if k.startswith("final_") and k.endswith("_mean")]
+    head = (["method", "return"] + [k.replace("final_", "") for k in err_keys]
+            + ["collisions", "min sep (m)", "time to success (s)", "success"])
+    lines = ([f"### {title}", ""] if title else []) + ["| " + " | ".join(head) + " |",
+                                                        "|" + "---|" * len(head)]
+    for d in summary:
+        cells = [d["method"], _fmt(d["return_mean"], d["return_ci95"], 4)]
+        cells += [_fmt(d[f"{k}_mean"], d[f"{k}_ci95"]) for k in err_keys]
+        cells += [_fmt(d["collisions_mean"], d["collisions_ci95"]),
+                  _fmt(d["min_separation_mean"], d["min_separation_ci95"]),
+                  _fmt(d["time_to_success_mean"], d["time_to_success_ci95"]),
+                  f"{d['success_rate']:.0%}"]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _write_csv(path, rows):
+    keys = list(dict.fromkeys(k for r in rows for k in r))
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=keys)
+        w.writeheader()
+        w.writerows(rows)
+
+
+def _figure(path, episodes, summary):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    methods = [d["method"] for d in summary]
+    names = list(episodes[0].errors[0])
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
+    ax = axes[0]
+    ax.bar(range(len(methods)), [d["return_mean"] for d in summary],
+           yerr=[0 if not np.isfinite(d["return_ci95"]) else d["return_ci95"] for d in summary])
+    ax.set_xticks(range(len(methods)), methods, rotation=30, ha="right")
+    ax.set_title("return (mean, 95 % CI)")
+    ax = axes[1]
+    key = names[-1]
+    for m in methods:
+        eps = [e for e in episodes if e.method == m]
+        k = min(len(e.times) for e in eps)
+        ax.plot(eps[0].times[:k], np.mean([[x[key] for x in e.errors[:k]] for e in eps], 0), label=m)
+    ax.set_yscale("log")
+    ax.set_xlabel("t (s)")
+    ax.set_title(f"{key} error (mean over episodes)")
+    ax.legend(fontsize=7)
+    ax = axes[2]
+    ax.bar(range(len(methods)), [d["collisions_mean"] for d in summary])
+    ax.set_xticks(range(len(methods)), methods, rotation=30, ha="right")
+    ax.set_title("collisions per episode")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _video(path, left, right, fps=5):
+    import imageio.v2 as imageio
+
+    k = min(len(left.frames), len(right.frames))
+    frames = [np.concatenate([a, np.full((a.shape[0], 6, 3), 255, np.uint8), b], axis=1)
+              for a, b in zip(left.frames[:k], right.frames[:k])]
+    imageio.mimsave(path, frames, duration=1.0 / fps, loop=0)
+
+
+# ---------------------------------------------------------------------- driver
+def evaluate(env_id, models=(), episodes=5, out="eval_out", seed=100_000, methods=None,
+             env_kwargs=None, video=True, progress=True, final_window=5.0, hold=1.0) -> dict:
+    """Evaluate the experts, the zero residual and every model on the same seeds; write the files.
+
+    Args:
+        env_id: the registered id (must match the models' runs).
+        models: paths of ``model.zip`` files from ``ppo_residual.py`` runs.
+        episodes: seeds ``seed .. seed + episodes - 1``.
+        methods: subset of the expert names and ``zero_residual`` (default: all).
+        env_kwargs: mission kwargs (default: the first model's; e.g. ``{"variant": "hard"}``).
+    """
+    if episodes < 1:
+        raise ValueError(f"episodes: expected >= 1, got {episodes}")
+    policies = [_ModelPolicy(m) for m in models]
+    for p in policies:
+        if p.spec["env"] != env_id:
+            raise ValueError(f"--model was trained on {p.spec['env']}, not {env_id}")
+    if env_kwargs is None:
+        env_kwargs = dict(policies[0].spec["env_kwargs"]) if policies else {}
+    residual = next((p.spec["residual"] for p in policies if p.spec.get("residual")), None)
+    spec = {"env": env_id, "env_kwargs": env_kwargs, "residual": residual}
+    base = list(methods) if methods else list(EXPERTS) + ["zero_residual"]
+    for m in base:
+        if m not in EXPERTS + ("zero_residual",):
+            raise ValueError(f"methods: unknown {m!r}; expected {EXPERTS + ('zero_residual',)}")
+    labels, seen = [], {}
+    for p in policies:
+        seen[p.label] = seen.get(p.label, 0) + 1
+        labels.append(p.label if seen[p.label] == 1 else f"{p.label}_{seen[p.label]}")
+    jobs = [(m, None) for m in base] + list(zip(labels, policies))
+    seeds = [seed + i for i in range(episodes)]
+    os.makedirs(out, exist_ok=True)
+    bar = None
+    if progress:
+        try:
+            from tqdm import tqdm
+
+            bar = tqdm(total=len(jobs) * len(seeds), desc="evaluate", unit="ep")
+        except ImportError:
+            bar = None
+    eps, rows, film = [], [], {}
+    for label, pol in jobs:
+        for s in seeds:
+            want_video = video and s == seeds[0] and (label == "nsb" or (pol is not None and
+                                                                      label == labels[0]))
+            ep = run_episode(label, spec, s, policy=pol, render=want_video)
+            if want_video:
+                film[label] = ep
+            eps.append(ep)
+            rows.append(ep.metrics(final_window, hold))
+            if bar is not None:
+                bar.update(1)
+    if bar is not None:
+        bar.close()
+    summary = aggregate(rows)
+    title = f"{env_id} {json.dumps(env_kwargs)}: {episodes} episodes, seeds {seeds[0]}..{seeds[-1]}"
+    table = markdown_table(summary, title)
+    with open(os.path.join(out, "results.md"), "w") as f:
+        f.write(table)
+    _write_csv(os.path.join(out, "results.csv"), summary)
+    _write_csv(os.path.join(out, "episodes.csv"), rows)
+    files = ["results.md", "results.csv", "episodes.csv"]
+    try:
+        _figure(os.path.join(out, "figure.png"), eps, summary)
+        files.append("figure.png")
+    except ImportError:
+        pass
+    if video and "nsb" in film and labels and labels[0] in film:
+        _video(os.path.join(out, "side_by_side.gif"), film["nsb"], film[labels[0]])
+        files.append("side_by_side.gif")
+    return {"out": out, "files": files, "table": table, "summary": summary}
+
+
+def build_parser(prog="evaluate.py") -> argparse.ArgumentParser:
+    """Command-line options of the evaluator."""
+    ap = argparse.ArgumentParser(prog=prog, description="Evaluate NSB, baselines and PPO runs on the same seeds",
+                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    ap.add_argument("--env", required=True, help="registered nsb_gym id")
+    ap.add_argument("--model", action="append", default=[], help="DIR/model.zip (repeatable)")
+    ap.add_argument("--episodes", type=int, default=5)
+    ap.add_argument("--out", default="eval_out")
+    ap.add_argument("--seed", type=int, default=100_000, help="first evaluation seed")
+    ap.add_argument("--methods", default=None,
+                    help="comma-separated subset of nsb,layered,motor_schema,zero_residual")
+    ap.add_argument("--variant", default=None, help="mission variant (default: the first model's)")
+    ap.add_argument("--env-kwargs", default=None, help="JSON mission kwargs (default: the first model's)")
+    ap.add_argument("--video", action=argparse.BooleanOptionalAction, default=True)
+    ap.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True)
+    return ap
+
+
+def main(argv=None, prog="evaluate.py") -> int:
+    """Entry point of ``train/evaluate.py`` and ``nsb-gym evaluate``."""
+    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    args = build_parser(prog).parse_args(argv)
+    kw = json.loads(args.env_kwargs) if args.env_kwargs else None
+    if args.variant is not None:
+        kw = dict(kw or {}, variant=args.variant)
+    methods = args.methods.split(",") if args.methods else None
+    res = evaluate(args.env, args.model, args.episodes, args.out, args.seed, methods, kw,
+                   video=args.video, progress=args.progress)
+    print(res["table"])
+    print(json.dumps({"out": res["out"], "files": res["files"]}, indent=2))
+    return 0

@@ -1,0 +1,118 @@
+"""Smoke tests of train/ppo_residual.py and train/evaluate.py (the real command lines)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+pytest.importorskip("torch")
+
+ROOT = Path(__file__).resolve().parents[1]
+ENV = dict(os.environ, SDL_VIDEODRIVER="dummy", MPLBACKEND="Agg")
+SHORT = json.dumps({"duration": 3.0})
+
+
+def _run(args, timeout=120):
+    out = subprocess.run([sys.executable, *args], capture_output=True, text=True, env=ENV,
+                         cwd=ROOT, timeout=timeout)
+    assert out.returncode == 0, out.stderr[-3000:]
+    return out.stdout
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    d = tmp_path_factory.mktemp("runs") / "rf"
+    _run(["train/ppo_residual.py", "--env", "nsb_gym/RigidFormation-v0", "--variant", "hard",
+          "--env-kwargs", SHORT, "--timesteps", "1200", "--n-envs", "2", "--n-steps", "300",
+          "--batch-size", "200", "--n-epochs", "1", "--eval-freq", "600", "--eval-episodes", "1",
+          "--checkpoint-freq", "600", "--seed", "3", "--out", str(d), "--no-progress"])
+    return d
+
+
+def test_train_writes_the_run_folder(run_dir):
+    for f in ("config.json", "model.zip", "vecnormalize.pkl", "monitor.csv", "summary.json"):
+        assert (run_dir / f).is_file(), f
+    assert (run_dir / "eval" / "evaluations.npz").is_file()
+    assert list((run_dir / "checkpoints").glob("model_*_steps.zip"))
+    assert list((run_dir / "tb").rglob("events.out.tfevents.*"))
+    cfg = json.loads((run_dir / "config.json").read_text())
+    assert cfg["env"] == "nsb_gym/RigidFormation-v0"
+    assert cfg["env_kwargs"] == {"duration": 3.0, "variant": "hard"}
+    assert cfg["residual"]["project"] == "null" and cfg["label"] == "ppo_residual_null"
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["timesteps"] >= 1200
+    # the monitor logged whole episodes of 30 steps (3 s at 0.1 s)
+    with open(run_dir / "monitor.csv") as f:
+        rows = list(csv.DictReader(line for line in f if not line.startswith("#")))
+    assert rows and all(int(r["l"]) == 30 for r in rows)
+
+
+def test_evaluate_on_the_trained_run(run_dir, tmp_path):
+    out = tmp_path / "eval"
+    text = _run(["train/evaluate.py", "--env", "nsb_gym/RigidFormation-v0", "--model",
+                 str(run_dir / "model.zip"), "--episodes", "2", "--out", str(out), "--no-progress"])
+    for f in ("results.md", "results.csv", "episodes.csv", "figure.png", "side_by_side.gif"):
+        assert (out / f).is_file() and (out / f).stat().st_size > 0, f
+    table = (out / "results.md").read_text()
+    for m in ("nsb", "layered", "motor_schema", "zero_residual", "ppo_residual_null"):
+        assert f"| {m} |" in table
+    assert "| method | return | obstacle | barycenter | formation |" in table
+    assert "| nsb |" in text
+    with open(out / "episodes.csv") as f:
+        eps = list(csv.DictReader(f))
+    assert len(eps) == 5 * 2
+    # the zero residual is the NSB expert, episode by episode
+    by = {(r["method"], r["seed"]): r for r in eps}
+    for s in ("100000", "100001"):
+        assert float(by[("zero_residual", s)]["return"]) == pytest.approx(float(by[("nsb", s)]["return"]), abs=1e-9)
+
+
+def test_scratch_and_multiagent_routes(tmp_path):
+    from nsb_gym.training.evaluate import evaluate
+    from nsb_gym.training.ppo import main
+
+    scratch, multi = tmp_path / "scratch", tmp_path / "ma"
+    common = ["--env", "nsb_gym/Escort-v0", "--env-kwargs", json.dumps({"duration": 2.0}),
+              "--timesteps", "400", "--n-envs", "1", "--n-steps", "200", "--batch-size", "100",
+              "--n-epochs", "1", "--eval-freq", "0", "--checkpoint-freq", "0", "--no-progress",
+              "--no-tensorboard"]
+    assert main(common + ["--no-residual", "--out", str(scratch)]) == 0
+    assert main(common + ["--multiagent", "--project", "none", "--out", str(multi)]) == 0
+    assert json.loads((scratch / "config.json").read_text())["label"] == "ppo_scratch"
+    assert json.loads((multi / "config.json").read_text())["label"] == "ppo_residual_none_ma"
+    res = evaluate("nsb_gym/Escort-v0", [str(scratch / "model.zip"), str(multi / "model.zip")],
+                   episodes=1, out=str(tmp_path / "ev"), methods=["nsb"], video=False, progress=False)
+    labels = [d["method"] for d in res["summary"]]
+    assert labels == ["nsb", "ppo_scratch", "ppo_residual_none_ma"]
+    assert all(np.isfinite(d["return_mean"]) for d in res["summary"])
+
+
+def test_cli_reaches_the_same_code():
+    text = _run(["-m", "nsb_gym.cli", "train", "--help"])
+    assert "nsb-gym train" in text and "--residual-scale" in text and "--no-residual" in text
+    text = _run(["-m", "nsb_gym.cli", "evaluate", "--help"])
+    assert "nsb-gym evaluate" in text and "--episodes" in text
+
+
+def test_bad_arguments_are_clear(tmp_path):
+    from nsb_gym.training.evaluate import evaluate
+    from nsb_gym.training.ppo import main
+
+    with pytest.raises(ValueError, match="not an nsb_gym id"):
+        main(["--env", "CartPole-v1", "--timesteps", "10", "--out", str(tmp_path / "x"), "--no-progress"])
+    with pytest.raises(ValueError, match="JSON object"):
+        main(["--env-kwargs", "[1]", "--timesteps", "10", "--out", str(tmp_path / "y"), "--no-progress"])
+    with pytest.raises(ValueError, match="episodes"):
+        evaluate("nsb_gym/Escort-v0", [], episodes=0, out=str(tmp_path / "z"))
+    with pytest.raises(ValueError, match="methods"):
+        evaluate("nsb_gym/Escort-v0", [], episodes=1, out=str(tmp_path / "z"), methods=["greedy"])
+    with pytest.raises(FileNotFoundError, match="config.json"):
+        evaluate("nsb_gym/Escort-v0", [str(tmp_path / "nowhere" / "model.zip")], episodes=1)
