@@ -54,7 +54,8 @@ class StepMetrics:
 
     Attributes:
         time: s.
-        errors: task error norms by priority, name -> float (units of each task).
+        errors: task error norms by priority, name -> float (units of each task), of the *true*
+            state (without measurement noise; the controllers see the measured one).
         new_contacts: contacts begun during this step.
         collisions: cumulative contacts (robot-robot, robot-obstacle, robot-ball, robot-wall).
         min_separation: smallest surface-to-surface gap between two robots or a robot and an

@@ -90,6 +90,13 @@ class MissionSim:
         changed the world)."""
         self._read()
         self.snap = self._snapshot()
+        cfg = self.cfg
+        if cfg.position_noise > 0 or cfg.heading_noise > 0:
+            self.true_snap = Snapshot(self.time, self.true_positions, self.true_headings,
+                                      self.velocities, self.snap.alive, self.ball_position,
+                                      self.ball_velocity)
+        else:
+            self.true_snap = self.snap
 
     def _read(self):
         p, th, v, (bp, bv) = self.world.read()
@@ -209,7 +216,9 @@ class MissionSim:
         return best
 
     def _metrics(self, new_contacts: int) -> StepMetrics:
-        errors = self.scenario.errors(self.snap)
+        # task errors (and so reward and success) are those of the true state; the controllers and
+        # the observations see the measured one
+        errors = self.scenario.errors(self.true_snap)
         m = StepMetrics(self.time, errors, int(new_contacts), int(sum(self.world.contacts.values())),
                         self.min_separation(), False)
         ok = bool(self.scenario.success(m))
