@@ -8,7 +8,7 @@ Random configurations for the projector live on a 5 cm grid: robots close togeth
 rows, mutual-nearest pairs, 2-robot clusters), coincident robots and a robot exactly on an obstacle
 occur often, while no two Jacobian rows are *nearly* (but not exactly) dependent, so the rank
 decisions of the library and of the dense reference cannot legitimately differ. Two rank-decision
-defects found while writing these tests are pinned by strict xfails (see ``test_bug_*``).
+defects found while writing these tests are kept as regressions (``test_regression_*``).
 """
 
 from __future__ import annotations
@@ -78,21 +78,6 @@ def numerical_rank(M, rtol=1e-9):
         return 0
     s = np.linalg.svd(M, compute_uv=False)
     return int((s > max(1e-12, rtol * s[0])).sum()) if s.size else 0
-
-
-def global_rows_redundant(p, tasks):
-    """Whether the augmented projector hits the defect of ``test_bug_redundant_global_rows``:
-    the rows touching > 2 robots (its "global" rows) all lie in the span of the other rows."""
-    if any(t.null_basis(p) is not None for t in tasks):
-        return False
-    J = augmented_jacobian(p, tasks)
-    if J.shape[0] == 0:
-        return False
-    local = np.diff(J.indptr) <= 4
-    if local.all():
-        return False
-    D = J.toarray()
-    return numerical_rank(D) == numerical_rank(D[local])
 
 
 def make_task(kind, rng, scale=1.0):
@@ -355,8 +340,6 @@ def _label(p, tasks):
 @given(scene=scenes())
 def test_augmented_projection_properties(scene):
     p, tasks, v = scene
-    # the documented defect (test_bug_redundant_global_rows) is excluded here
-    assume(not global_rows_redundant(p, tasks))
     out = augmented_null_project(p, tasks, v)
     assert out.shape == v.shape and np.isfinite(out).all()
     scale = max(1.0, np.abs(v).max())
@@ -377,8 +360,6 @@ def test_augmented_projection_properties(scene):
 @given(scene=scenes())
 def test_augmented_projection_equals_dense_reference(scene):
     p, tasks, v = scene
-    # the documented defect (test_bug_redundant_global_rows) is excluded here
-    assume(not global_rows_redundant(p, tasks))
     _label(p, tasks)
     out = augmented_null_project(p, tasks, v)
     ref = dense_project(p, tasks, v)
@@ -520,15 +501,10 @@ def test_large_team_runs_sparse():
 
 
 # ------------------------------------------------------------------------------------------------
-# 7. library defects (strict xfails; see the report)
+# 7. regressions of defects found while writing these tests (fixed)
 # ------------------------------------------------------------------------------------------------
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG projection._local_projector: the single-robot path thresholds the eigenvalues of the 2x2 "
-    "Gram J^T J (squared singular values) with max(1e-12, rtol * w_max), i.e. an effective "
-    "singular-value tolerance of sqrt(rtol) ~ 3e-5 (and 1e-6 absolute) instead of the documented "
-    "rtol / 1e-12; nearly parallel rows on one robot are treated as rank 1 and J_i N_A v != 0"))
 @pytest.mark.parametrize("case", ["nearly_parallel_rows", "tiny_row"])
-def test_bug_single_robot_rank_tolerance_is_squared(case):
+def test_regression_single_robot_rank_tolerance(case):
     if case == "nearly_parallel_rows":
         # circle row (1, 0); obstacle row at 1e-5 rad from it: sigma ratio ~7e-6 >> rtol = 1e-9
         p = np.array([[1.0, 0.0]])
@@ -543,17 +519,12 @@ def test_bug_single_robot_rank_tolerance_is_squared(case):
     out = augmented_null_project(p, tasks, v)
     J = stacked(p, tasks)
     assert numerical_rank(J) == J.shape[0]  # the rows are independent at rtol = 1e-9
-    np.testing.assert_allclose(out, dense_project(p, tasks, v), atol=1e-12)
+    # the dense reference itself carries ~1e-11 of round-off here (sigma ratio 7e-6)
+    np.testing.assert_allclose(out, dense_project(p, tasks, v), atol=1e-10)
     assert np.abs(J @ out.reshape(-1)).max() <= 1e-12
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG augmented_null_project: when every 'global' row (touching > 2 robots) lies in the span "
-    "of the local rows, A = P_L G^T is pure round-off and lstsq(A, y, rcond=rtol) (relative "
-    "tolerance only, no absolute floor) treats that noise as rank >= 1: y - A c then removes a "
-    "random direction; the result differs from N_A v by O(|v|) and can even violate "
-    "J_i N_A v = 0 (here |J_A out| ~ 0.78)"))
-def test_bug_redundant_global_rows():
+def test_regression_redundant_global_rows():
     # variance row = (2/n) * sum of the rows of a circle centred on the barycenter: redundant
     p = np.array([[0.95, 0.9], [0.1, 0.3], [0.45, 1.05]])
     v = np.array([[1.0, 2.0], [3.0, -1.0], [0.5, 0.2]])
@@ -563,5 +534,5 @@ def test_bug_redundant_global_rows():
     ref = dense_project(p, tasks, v)
     out = augmented_null_project(p, tasks, v)
     np.testing.assert_allclose(J @ ref.reshape(-1), 0.0, atol=1e-12)  # the reference is fine
-    np.testing.assert_allclose(out, ref, atol=1e-9)  # fails: |out - ref| ~ 1.9
-    np.testing.assert_allclose(J @ out.reshape(-1), 0.0, atol=1e-12)  # fails too: ~ 0.78
+    np.testing.assert_allclose(out, ref, atol=1e-9)  # was ~1.9 off before the fix
+    np.testing.assert_allclose(J @ out.reshape(-1), 0.0, atol=1e-12)  # was ~0.78

@@ -163,6 +163,21 @@ def test_parallel_zero_residual_reproduces_expert(name, kw):
     assert not raw.agents
 
 
+@pytest.mark.parametrize("method", ["layered", "motor_schema"])
+def test_zero_residual_reproduces_other_experts(method):
+    res = make("rigid_formation", duration=1.0, expert_method=method)
+    raw = make("rigid_formation", wrapper=False, duration=1.0)
+    n = res.unwrapped.n_robots
+    res.reset(seed=1)
+    raw.reset(seed=1)
+    for _ in range(10):
+        e = raw.unwrapped.expert_action(method)
+        o1, *_ = res.step(np.zeros(2 * n))
+        o2, *_ = raw.step(e)
+        np.testing.assert_array_equal(o1[:-2 * n], o2)
+        np.testing.assert_array_equal(o1[-2 * n:], raw.unwrapped.expert_action(method))
+
+
 # ------------------------------------------------------------------------------------------------
 # 3. the projected correction
 # ------------------------------------------------------------------------------------------------
@@ -225,42 +240,35 @@ def test_unprojected_correction_changes_protected_tasks(name):
 
 @pytest.mark.parametrize("name", NAMES)
 def test_uniform_saturation_keeps_projection_when_saturated(name):
-    env = make(name, duration=4.0, scale=2.0, saturation="uniform")
+    env = make(name, duration=20.0, scale=2.0, saturation="uniform")
     n = env.unwrapped.n_robots
     rng = np.random.default_rng(2)
     env.reset(seed=0)
-    saturated = 0
-    for _ in range(40):
+    # warm up on the expert until no robot is at full speed (an expert on the unit circle with an
+    # outward correction makes the common factor 0: the correction is then dropped entirely)
+    for _ in range(150):
+        if np.hypot(*env.core.expert().T).max() < 0.8:
+            break
+        env.step(np.zeros(2 * n, np.float32))
+    saturated = moved = 0
+    for _ in range(30):
         # random signs: an all-ones residual is a pure translation, removed by the barycenter
         r = rng.choice([-1.0, 1.0], 2 * n).astype(np.float32)
+        J, alive = protected_jacobian(env)  # at the pre-step state
         _, _, _, trunc, info = env.step(r)
-        assert info["null_violation"] <= TOL and not info["projection_broken"]
+        viol = violation(J, alive, info)
+        assert viol <= TOL
+        assert info["null_violation"] == pytest.approx(viol, abs=1e-15)
+        assert not info["projection_broken"]
         u = info["applied_action"].reshape(n, 2)
         assert np.hypot(u[:, 0], u[:, 1]).max() <= 1 + 1e-12
         saturated += info["saturated"]
+        # saturated, yet a non-trivial correction was applied (scaled down, not dropped)
+        moved += info["saturated"] and np.abs(u.reshape(-1) - info["expert_action"]).max() > 1e-3
         if trunc:
             break
-    assert saturated >= 10
+    assert saturated >= 10 and moved >= 5, (saturated, moved)
     assert info["n_projection_broken"] == 0
-
-
-@pytest.mark.parametrize("name", NAMES)
-def test_uniform_saturation_violation_recomputed(name):
-    # recompute J_A delta from the protected tasks at the pre-step state
-    env = make(name, duration=4.0, scale=2.0, saturation="uniform")
-    n = env.unwrapped.n_robots
-    rng = np.random.default_rng(3)
-    env.reset(seed=1)
-    sat = 0
-    for _ in range(20):
-        r = rng.choice([-1.0, 1.0], 2 * n)
-        env.action(r)
-        rep = env._report
-        viol, _ = delta_violation(env, rep)
-        assert viol <= TOL
-        sat += rep["saturated"]
-        env.step(r)
-    assert sat >= 5
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -286,12 +294,7 @@ def test_robot_saturation_reports_broken_projection(name):
     assert env.core.n_broken == 0
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG ResidualNSB.action() (public, 'the command handed to the inner env') runs "
-    "ResidualCore.command(), which increments n_broken; step() calls action() again, so a step "
-    "preceded by an action() call on the same state counts a broken projection twice "
-    "(n_projection_broken is documented as the number of steps)"))
-def test_bug_action_call_double_counts_broken_projection():
+def test_action_call_does_not_double_count_broken_projection():
     env = make("escort", duration=4.0, scale=2.0, saturation="robot")
     n = env.unwrapped.n_robots
     rng = np.random.default_rng(4)
@@ -302,7 +305,7 @@ def test_bug_action_call_double_counts_broken_projection():
         if env._report["projection_broken"]:
             _, _, _, _, info = env.step(r)
             assert info["projection_broken"]
-            assert info["n_projection_broken"] == 1  # the first broken step: gets 2
+            assert info["n_projection_broken"] == 1  # the first broken step
             return
         env.step(r)
     pytest.fail("no broken projection in 40 steps")  # pragma: no cover
@@ -515,7 +518,7 @@ def test_escort_loss_gym(saturation):
         if trunc:
             break
     assert seen_lost >= 35 and seen_back >= 20
-    assert checked >= 5 or saturation == "robot"
+    assert checked >= 5, checked  # unsaturated steps checked while the robot is lost
 
 
 def test_escort_loss_parallel():
@@ -535,6 +538,27 @@ def test_escort_loss_parallel():
         if not env.unwrapped.alive[cfg.lost_robot] and lost in obs:
             np.testing.assert_array_equal(obs[lost][-2:], 0.0)
     assert seen >= 35
+
+
+def test_escort_loss_parallel_remove_failed():
+    # the lost agent leaves (terminated) and rejoins; the wrapper follows the live agent set
+    env = make_par("escort", remove_failed=True, duration=15.0)
+    with warnings.catch_warnings(record=True) as rec:
+        warnings.simplefilter("always")
+        parallel_api_test(env, num_cycles=200)  # up to 15 s: PettingZoo forbids revival
+    assert not [str(w.message) for w in rec]
+    env = make_par("escort", remove_failed=True, duration=18.0)
+    rng = np.random.default_rng(8)
+    env.reset(seed=0)
+    sizes = []
+    while env.agents:
+        obs, _, _, _, infos = env.step({a: rng.uniform(-1, 1, 2) for a in env.agents})
+        assert set(obs) == set(infos)
+        for a in env.agents:
+            assert obs[a].shape == env.observation_space(a).shape
+            np.testing.assert_array_equal(obs[a][-2:], env.unwrapped.expert_actions()[a])
+        sizes.append(len(env.agents))
+    assert 5 in sizes and sizes[-2] == 6
 
 
 # ------------------------------------------------------------------------------------------------
@@ -600,7 +624,8 @@ def test_vecenv_auto_reset_at_truncation(shared):
         if k < 4:
             assert not dones.any()
             assert all("terminal_observation" not in i for i in infos)
-            np.testing.assert_array_equal(obs[:n], np.stack([ref_obs[a] for a in ref.possible_agents]))
+            expected = np.stack([ref_obs[a] for a in ref.possible_agents])
+            np.testing.assert_array_equal(obs[:n], expected)
     assert dones.all()
     for k, info in enumerate(infos):
         assert info["TimeLimit.truncated"] is True

@@ -55,8 +55,8 @@ def _entries(p, tasks, exact=True):
 
 
 def augmented_jacobian(p, tasks, exact: bool = True):
-    """Sparse augmented Jacobian ``[J_1; ...; J_k]`` (CSR, (sum m_i, 2n)); the exact derivatives by
-    default (see :meth:`Task.sparse_jacobian`)."""
+    """Sparse augmented Jacobian ``[J_1; ...; J_k]`` (CSR, (sum m_i, 2n)) of all the tasks; the exact
+    derivatives by default (see :meth:`Task.sparse_jacobian`)."""
     p = as_positions(p)
     r, c, v, m = _entries(p, list(tasks), exact)
     return sparse.csr_array((v, (r, c)), shape=(m, p.size))
@@ -126,12 +126,18 @@ class NullProjector:
                 np.add.at(b, (lr[single], lc[single] % 2), lv[single])
                 rows1 = np.unique(lr[single])
                 robots1, inv = np.unique(first[rows1], return_inverse=True)
-                blocks = b[rows1]
-                grams = np.zeros((robots1.size, 2, 2))
-                np.add.at(grams, inv, blocks[:, :, None] * blocks[:, None, :])
-                w, u = np.linalg.eigh(grams)  # ascending eigenvalues
-                null_dir = (w <= np.maximum(_ABS_TOL, self.rtol * w[:, 1:2])).astype(float)
-                self._single = (robots1, np.einsum("kij,kj,klj->kil", u, null_dir, u))
+                # pad each robot's rows into a (k, 2) block and take batched SVDs (not the Gram's
+                # eigenvalues, whose round-off would hide singular values below sqrt(eps))
+                order = np.argsort(inv, kind="stable")
+                slot = np.arange(order.size) - np.searchsorted(inv[order], inv[order])
+                k = max(2, int(slot.max()) + 1)
+                blocks = np.zeros((robots1.size, k, 2))
+                blocks[inv[order], slot] = b[rows1[order]]
+                _, sv, vt = np.linalg.svd(blocks)  # sv (r, 2), vt (r, 2, 2)
+                tol = np.maximum(_ABS_TOL, self.rtol * sv[:, :1])
+                null_dir = (sv <= tol).astype(float)
+                proj1 = np.einsum("kji,kj,kjl->kil", vt, null_dir, vt)
+                self._single = (robots1, proj1)
             if (~single).any():
                 self._clusters = []
                 mr, mc, mv, ml = lr[~single], lc[~single], lv[~single], cl[~single]
@@ -150,8 +156,12 @@ class NullProjector:
             grows, gidx = np.unique(r[gl], return_inverse=True)
             G = np.zeros((grows.size, 2 * n))
             np.add.at(G, (gidx, c[gl]), v[gl])
-            A = self._local(G.T)  # (2n, g)
-            self._G = A
+            A = self._local(G.T)  # (2n, g): the global rows' part outside the local row space
+            # rank of A relative to the size of G: rows already spanned by the local rows leave
+            # only round-off in A, which must not count as a constraint
+            u, sv, _ = np.linalg.svd(A, full_matrices=False)
+            tol = max(_ABS_TOL, self.rtol * max(float(np.linalg.norm(G)), float(sv[0]) if sv.size else 0.0))
+            self._G = u[:, sv > tol]  # orthonormal basis of range(A)
 
     def _local(self, x):
         """P_L x for x (2n, k)."""
@@ -174,9 +184,8 @@ class NullProjector:
             return (self._basis @ (self._basis.T @ x)).reshape(self.n, 2)
         y = self._local(x[:, None])[:, 0]
         if self._G is not None:
-            A = self._G
-            coef, *_ = np.linalg.lstsq(A, y, rcond=self.rtol)
-            y = y - A @ coef
+            U = self._G
+            y = y - U @ (U.T @ y)
         return y.reshape(self.n, 2)
 
     def rows_times(self, v) -> np.ndarray:

@@ -523,7 +523,7 @@ class MoveToGoal(Task):
         return np.eye(p.size)
 
     def null_basis(self, p):
-        """J = I: the null space is {0}, basis (2, 0)."""
+        """J = I: the null space is {0}, basis (2n, 0)."""
         return np.zeros((as_positions(p).size, 0))
 
     def _active_vehicles(self, p, e, tolerance):

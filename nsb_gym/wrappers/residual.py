@@ -86,7 +86,7 @@ class ResidualCore:
         self.expert_method = expert_method
         self._cache_snap = None
         self._cache_expert = None
-        self.n_broken = 0  # steps on which saturation broke the projection
+        self.n_broken = 0  # steps (counted by the wrappers' step) on which saturation broke it
 
     @property
     def n_robots(self) -> int:
@@ -136,7 +136,6 @@ class ResidualCore:
         u = np.where(norm[:, None] > 1.0, s / np.maximum(norm, 1e-300)[:, None], s)
         violation = proj.violation((u - e)[alive]) if proj is not None else 0.0
         broken = proj is not None and violation > _BROKEN_TOL
-        self.n_broken += int(broken)
         report = {"expert_action": e.copy(), "residual": residual.copy(), "applied_action": u.copy(),
                   "null_violation": violation, "projection_broken": broken, "saturated": saturated}
         return u, report
@@ -202,6 +201,7 @@ class ResidualNSB(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         """Step with expert + residual; the report goes into ``info``."""
         obs, reward, terminated, truncated, info = self.env.step(self.action(action))
         rep = self._report
+        self.core.n_broken += int(rep["projection_broken"])
         info = dict(info, **{k: (v.reshape(-1) if isinstance(v, np.ndarray) else v)
                              for k, v in rep.items()})
         info["n_projection_broken"] = self.core.n_broken
@@ -288,6 +288,7 @@ class ResidualNSBParallel(BaseParallelWrapper):
         cmd = self.commands(actions)
         obs, rewards, terms, truncs, infos = self.env.step(cmd)
         rep = self._report
+        self.core.n_broken += int(rep["projection_broken"])
         team = {k: rep[k] for k in ("null_violation", "projection_broken", "saturated")}
         out = {}
         for a, inf in infos.items():
