@@ -21,8 +21,9 @@ Variants
     ``"hard"``: "thesis" with the realism options of :data:`REALISM_HARD`.
     A lost robot keeps its agent (``alive`` = 0, actions ignored) unless ``remove_failed=True``.
 
-Agent features (entries 7-10): barycenter error (2, m), the agent's circle error r - |p_i - c|
-(1, m) and the perimeter error n l - sigma_p (1, m).
+Agent features (entries 7-12): barycenter error (2, m), the agent's circle error r - |p_i - c|
+(1, m), the perimeter error n l - sigma_p (1, m), and the agent's two polygon sides minus l (2, m):
+to the previous and to the next robot in angle order around the target.
 
 Reward: ``-(|e_b| / 0.1 + 0.5 max_i |e_c,i| / 0.1 + 0.25 |e_p| / 0.4 + 0.25 e_s / 0.05)
 - contact_penalty * contacts`` with ``e_s`` the largest side-length error (m), the quantity the
@@ -82,7 +83,7 @@ class EscortScenario(Scenario):
     config_cls = EscortConfig
     variant_defaults = {"thesis": {}, "hard": {},
                         "static": {"loss_time": None, "return_time": None, "pushes": ()}}
-    n_features = 4
+    n_features = 6
     has_target = True
     reward_weights = {"obstacle": 1.0, "barycenter": 1.0, "circle": 0.5, "perimeter": 0.25,
                       "sides": 0.25}
@@ -168,7 +169,16 @@ class EscortScenario(Scenario):
     def agent_features(self, snap):
         eb, ec, ep = self._e(snap)
         n = ec.shape[0]
-        return np.concatenate([np.broadcast_to(eb, (n, 2)), ec[:, None], np.full((n, 1), ep)], axis=1)
+        p, c = snap.positions, snap.ball
+        order = np.argsort(np.arctan2(*(p - c).T[::-1]))
+        q = p[order]
+        prev = np.hypot(*(q - np.roll(q, 1, axis=0)).T)  # side to the previous robot around c
+        side_prev, side_next = np.empty(n), np.empty(n)
+        side_prev[order] = prev
+        side_next[order] = np.roll(prev, -1)
+        l = self.cfg.window
+        return np.concatenate([np.broadcast_to(eb, (n, 2)), ec[:, None], np.full((n, 1), ep),
+                               (side_prev - l)[:, None], (side_next - l)[:, None]], axis=1)
 
     def success(self, m):
         return m.errors["circle"] < self.cfg.success_radius and m.errors["sides"] < self.cfg.success_side
