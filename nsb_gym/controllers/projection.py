@@ -32,17 +32,17 @@ from scipy.sparse.csgraph import connected_components
 from ._validate import as_positions, as_velocities
 from .errors import InvalidInput
 
-__all__ = ["augmented_jacobian", "augmented_null_project", "null_projector", "NullProjector"]
+__all__ = ["augmented_jacobian", "augmented_null_project", "null_projector", "NullProjector",
+           "task_parts", "projector_from_parts"]
 
 _LOCAL_MAX_ROBOTS = 2  # rows touching more robots than this are handled as global rows
 _ABS_TOL = 1e-12
 
 
-def _entries(p, tasks, exact=True):
-    """Stacked nonzero entries (rows, cols, values, m) of the tasks' Jacobians."""
+def _stack_entries(parts):
+    """Concatenate per-task entries [(rows, cols, values, m), ...] with row offsets."""
     rs, cs, vs, m = [], [], [], 0
-    for t in tasks:
-        r, c, v, mt = t.jacobian_entries(p, exact=exact)
+    for r, c, v, mt in parts:
         rs.append(np.asarray(r) + m)
         cs.append(np.asarray(c))
         vs.append(np.asarray(v, dtype=np.float64))
@@ -52,6 +52,29 @@ def _entries(p, tasks, exact=True):
     r, c, v = np.concatenate(rs), np.concatenate(cs), np.concatenate(vs)
     keep = v != 0
     return r[keep], c[keep], v[keep], m
+
+
+def _entries(p, tasks, exact=True):
+    """Stacked nonzero entries (rows, cols, values, m) of the tasks' Jacobians."""
+    return _stack_entries([t.jacobian_entries(p, exact=exact) for t in tasks])
+
+
+def task_parts(p, tasks):
+    """Per task, what the projector needs: ``("basis", B)`` or ``("rows", entries)``; a task is
+    active (constrains anything) iff it has a basis or at least one row. One ``_prepare`` each."""
+    p = as_positions(p)
+    out = []
+    for t in tasks:
+        b = t.null_basis(p)
+        out.append(("basis", b) if b is not None else ("rows", t.jacobian_entries(p, exact=True)))
+    return out
+
+
+def projector_from_parts(n, parts, rtol: float = 1e-9) -> "NullProjector":
+    """:class:`NullProjector` from :func:`task_parts` output (lets a caller reuse the parts)."""
+    bases = [x for kind, x in parts if kind == "basis"]
+    rows = _stack_entries([x for kind, x in parts if kind == "rows"])
+    return NullProjector(n, rows, bases, float(rtol))
 
 
 def augmented_jacobian(p, tasks, exact: bool = True):
@@ -105,7 +128,7 @@ class NullProjector:
         n_rob = np.bincount(pair // n, minlength=m)  # robots touched per row
         local_row = n_rob <= _LOCAL_MAX_ROBOTS
         loc = local_row[r]
-        self._single = self._clusters = None
+        self._groups = []  # (cols (C, 2s), projectors (C, 2s, 2s)) per cluster size s
         self._G = None
         lr, lc, lv, lrob = r[loc], c[loc], v[loc], robot[loc]
         if lr.size:
@@ -118,39 +141,45 @@ class NullProjector:
                 n_comp, label = connected_components(g, directed=False)
             else:
                 n_comp, label = n, np.arange(n)
-            size = np.bincount(label, minlength=n_comp)
-            cl = label[lrob]
-            single = size[cl] == 1
-            if single.any():
-                b = np.zeros((m, 2))
-                np.add.at(b, (lr[single], lc[single] % 2), lv[single])
-                rows1 = np.unique(lr[single])
-                robots1, inv = np.unique(first[rows1], return_inverse=True)
-                # pad each robot's rows into a (k, 2) block and take batched SVDs (not the Gram's
-                # eigenvalues, whose round-off would hide singular values below sqrt(eps))
-                order = np.argsort(inv, kind="stable")
-                slot = np.arange(order.size) - np.searchsorted(inv[order], inv[order])
-                k = max(2, int(slot.max()) + 1)
-                blocks = np.zeros((robots1.size, k, 2))
-                blocks[inv[order], slot] = b[rows1[order]]
-                _, sv, vt = np.linalg.svd(blocks)  # sv (r, 2), vt (r, 2, 2)
+            # clusters that carry rows, renumbered 0..K-1, and every robot's slot in its cluster
+            used = np.zeros(n_comp, bool)
+            used[label[lrob]] = True
+            cid = np.cumsum(used) - 1
+            rob_in = np.flatnonzero(used[label])  # robots of the used clusters, ascending
+            rc = cid[label[rob_in]]
+            order = np.lexsort((rob_in, rc))
+            rob_in, rc = rob_in[order], rc[order]
+            size = np.bincount(rc)
+            start = np.concatenate([[0], np.cumsum(size)[:-1]])
+            slot_of = np.zeros(n, int)
+            slot_of[rob_in] = np.arange(rob_in.size) - start[rc]
+            # rows: their cluster and rank inside it
+            rows = np.unique(lr)
+            row_c = cid[label[first[rows]]]
+            ro = np.lexsort((rows, row_c))
+            rows, row_c = rows[ro], row_c[ro]
+            n_rows = np.bincount(row_c, minlength=size.size)
+            rstart = np.concatenate([[0], np.cumsum(n_rows)[:-1]])
+            row_rank = np.zeros(m, int)
+            row_rank[rows] = np.arange(rows.size) - rstart[row_c]
+            e_c = cid[label[lrob]]
+            for s_ in np.unique(size):
+                members = np.flatnonzero(size == s_)  # clusters of this size
+                pos = np.full(size.size, -1)
+                pos[members] = np.arange(members.size)
+                k = max(2 * s_, int(n_rows[members].max()))
+                blocks = np.zeros((members.size, k, 2 * s_))
+                sel = pos[e_c] >= 0
+                np.add.at(blocks, (pos[e_c[sel]], row_rank[lr[sel]],
+                                   2 * slot_of[lrob[sel]] + lc[sel] % 2), lv[sel])
+                # batched SVDs (not Gram eigenvalues, whose round-off hides s < sqrt(eps))
+                _, sv, vt = np.linalg.svd(blocks)  # sv (C, 2s), vt (C, 2s, 2s)
                 tol = np.maximum(_ABS_TOL, self.rtol * sv[:, :1])
                 null_dir = (sv <= tol).astype(float)
-                proj1 = np.einsum("kji,kj,kjl->kil", vt, null_dir, vt)
-                self._single = (robots1, proj1)
-            if (~single).any():
-                self._clusters = []
-                mr, mc, mv, ml = lr[~single], lc[~single], lv[~single], cl[~single]
-                order = np.argsort(ml, kind="stable")
-                mr, mc, mv, ml = mr[order], mc[order], mv[order], ml[order]
-                cuts = np.flatnonzero(np.diff(ml)) + 1
-                for er, ec, ev in zip(np.split(mr, cuts), np.split(mc, cuts), np.split(mv, cuts)):
-                    _, ri = np.unique(er, return_inverse=True)
-                    rob = np.unique(ec // 2)
-                    cols = np.stack([2 * rob, 2 * rob + 1], axis=1).reshape(-1)
-                    block = np.zeros((ri.max() + 1, cols.size))
-                    np.add.at(block, (ri, np.searchsorted(cols, ec)), ev)
-                    self._clusters.append((cols, _null_of(block, self.rtol)))
+                proj = np.einsum("kji,kj,kjl->kil", vt, null_dir, vt)
+                robs = rob_in[(start[members][:, None] + np.arange(s_)[None, :])]  # (C, s)
+                cols = np.stack([2 * robs, 2 * robs + 1], axis=2).reshape(members.size, 2 * s_)
+                self._groups.append((cols, proj))
         if not local_row.all():
             gl = ~loc
             grows, gidx = np.unique(r[gl], return_inverse=True)
@@ -166,14 +195,8 @@ class NullProjector:
     def _local(self, x):
         """P_L x for x (2n, k)."""
         y = x.copy()
-        if self._single is not None:
-            robots1, proj1 = self._single
-            n = self.n
-            y.reshape(n, 2, -1)[robots1] = np.einsum("kij,kjc->kic", proj1,
-                                                     x.reshape(n, 2, -1)[robots1])
-        if self._clusters:
-            for cols, B in self._clusters:
-                y[cols] = B @ (B.T @ x[cols])
+        for cols, proj in self._groups:
+            y[cols] = np.einsum("kij,kjc->kic", proj, x[cols])
         return y
 
     # ---------------------------------------------------------------- public
@@ -209,12 +232,7 @@ def null_projector(p, tasks, rtol: float = 1e-9) -> NullProjector:
     p = as_positions(p)
     if not (isinstance(rtol, (int, float, np.floating)) and np.isfinite(rtol) and 0 < rtol < 1):
         raise InvalidInput(f"rtol: expected a float in (0, 1), got {rtol!r}")
-    tasks = list(tasks)
-    bases, row_tasks = [], []
-    for t in tasks:
-        b = t.null_basis(p)
-        (row_tasks if b is None else bases).append(t if b is None else b)
-    return NullProjector(p.shape[0], _entries(p, row_tasks), bases, float(rtol))
+    return projector_from_parts(p.shape[0], task_parts(p, tasks), rtol)
 
 
 def augmented_null_project(p, tasks, v, rtol: float = 1e-9) -> np.ndarray:

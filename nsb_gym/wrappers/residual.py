@@ -28,7 +28,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
-from ..controllers.projection import null_projector
+from ..controllers.projection import projector_from_parts, task_parts
 
 __all__ = ["ResidualNSB", "ResidualNSBParallel", "ResidualCore", "PROJECTIONS", "SATURATIONS"]
 
@@ -100,17 +100,28 @@ class ResidualCore:
             self._cache_snap = sim.snap
         return self._cache_expert
 
-    def protected_tasks(self) -> list:
-        """The task objects whose velocities the projected residual leaves unchanged."""
+    def _protected(self):
+        """(tasks, parts) of the protected levels at the current measured state."""
         sim = self.mission.sim
         snap = sim.snap
-        if self.project == "none" or snap.positions.shape[0] == 0:
-            return []
+        if self.project == "none" or snap.positions.shape[0] == 0 or self.levels == 0:
+            return [], []
         p = snap.positions
-        active = [entry[0] for entry in self.mission.scenario.stack(snap)
-                  if entry[0].value(p).shape[0] > 0]
-        k = len(active) - 1 if self.levels is None else min(self.levels, len(active))
-        return active[:max(k, 0)]
+        active = []
+        for entry in self.mission.scenario.stack(snap):
+            pt = task_parts(p, [entry[0]])[0]
+            if pt[0] == "basis" or pt[1][3] > 0:
+                active.append((entry[0], pt))
+                if self.levels is not None and len(active) == self.levels:
+                    break
+        if self.levels is None:
+            active = active[:-1]
+        return [t for t, _ in active], [pt for _, pt in active]
+
+    def protected_tasks(self) -> list:
+        """The task objects whose velocities the projected residual leaves unchanged: the
+        ``levels`` highest-priority active tasks (default: all active tasks but the lowest)."""
+        return self._protected()[0]
 
     def command(self, residual):
         """Applied command (n_robots, 2) for a residual (n_robots, 2) in [-1, 1], and a report."""
@@ -124,8 +135,8 @@ class ResidualCore:
         alive = sim.alive
         d = np.zeros_like(e)
         d[alive] = self.scale * np.clip(residual[alive], -1.0, 1.0)
-        tasks = self.protected_tasks()
-        proj = null_projector(sim.snap.positions, tasks) if tasks else None
+        tasks, parts = self._protected()
+        proj = projector_from_parts(sim.snap.positions.shape[0], parts) if tasks else None
         if proj is not None:
             d[alive] = proj.project(d[alive])
         s = e + d
