@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 export SDL_VIDEODRIVER ?= dummy
 export MPLBACKEND ?= Agg
 
-.PHONY: setup test demo bench lint clean
+.PHONY: setup test demo bench results lint clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -28,9 +28,14 @@ demo: $(STAMP)
 bench: $(STAMP)
 	$(PY) benchmarks/bench_nsb.py
 	$(PY) benchmarks/bench_envs.py
+	$(PY) benchmarks/bench_residual.py
+
+# the README's residual-learning results (about 2 h on 2 cores: six PPO runs, two at a time)
+results: $(STAMP)
+	PY=$(PY) bash train/reproduce.sh
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check nsb_gym
 
 clean:
-	rm -rf $(VENV) demo_out .pytest_cache
+	rm -rf $(VENV) demo_out .pytest_cache runs results

@@ -66,6 +66,10 @@ def build_parser(prog="ppo_residual.py") -> argparse.ArgumentParser:
     ap.add_argument("--log-std-init", type=float, default=None,
                     help="initial log std of the policy (default -1.0 residual, 0.0 scratch)")
     ap.add_argument("--net-arch", default=d["net_arch"], help="hidden sizes, comma separated")
+    ap.add_argument("--sde", action=argparse.BooleanOptionalAction, default=False,
+                    help="generalized state-dependent exploration (smooth in time)")
+    ap.add_argument("--sde-sample-freq", type=int, default=-1,
+                    help="steps between gSDE noise resamples (-1: once per rollout)")
     ap.add_argument("--eval-freq", type=int, default=20_000, help="timesteps between evaluations (0: off)")
     ap.add_argument("--eval-episodes", type=int, default=2)
     ap.add_argument("--checkpoint-freq", type=int, default=50_000, help="timesteps between checkpoints (0: off)")
@@ -116,7 +120,7 @@ def train(args) -> dict:
     os.makedirs(out, exist_ok=True)
     venv = make_vec_env(spec, args.n_envs, args.seed, args.vec,
                         monitor_path=os.path.join(out, "monitor.csv"))
-    eval_env = make_vec_env(spec, 1, args.seed + 10_000)
+    eval_env = make_vec_env(spec, 1, args.seed + 10_000)  # reseeded before every evaluation
     if args.vecnormalize:
         venv = VecNormalize(venv, norm_obs=True, norm_reward=True, gamma=args.gamma)
         eval_env = VecNormalize(eval_env, norm_obs=True, norm_reward=False, training=False)
@@ -127,20 +131,44 @@ def train(args) -> dict:
     model = PPO("MlpPolicy", venv, n_steps=args.n_steps, batch_size=batch, n_epochs=args.n_epochs,
                 learning_rate=args.learning_rate, gamma=args.gamma, gae_lambda=args.gae_lambda,
                 ent_coef=args.ent_coef, clip_range=args.clip_range, seed=args.seed, device="cpu",
+                use_sde=args.sde, sde_sample_freq=args.sde_sample_freq,
                 policy_kwargs=dict(net_arch=arch, log_std_init=log_std),
                 tensorboard_log=os.path.join(out, "tb") if args.tensorboard else None, verbose=0)
     callbacks = []
+    eval_seed = args.seed + 10_000
+    reference = None
     if args.eval_freq > 0:
-        callbacks.append(EvalCallback(eval_env, n_eval_episodes=args.eval_episodes,
-                                      eval_freq=max(1, args.eval_freq // n_entries),
-                                      best_model_save_path=os.path.join(out, "eval"),
-                                      log_path=os.path.join(out, "eval"), deterministic=True))
+        # every evaluation replays the same seeds, so the curve compares like with like; the zero
+        # action on those seeds is the reference (the NSB expert for residual runs)
+        class FixedSeedEval(EvalCallback):
+            def _on_step(self):
+                if self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:
+                    self.eval_env.seed(eval_seed)
+                return super()._on_step()
+
+        callbacks.append(FixedSeedEval(eval_env, n_eval_episodes=args.eval_episodes,
+                                       eval_freq=max(1, args.eval_freq // n_entries),
+                                       best_model_save_path=os.path.join(out, "eval"),
+                                       log_path=os.path.join(out, "eval"), deterministic=True))
+        if spec["residual"] is not None:
+            from stable_baselines3.common.evaluation import evaluate_policy
+
+            class _Zero:
+                def predict(self, obs, state=None, episode_start=None, deterministic=True):
+                    return np.zeros((obs.shape[0],) + venv.action_space.shape, np.float32), None
+
+            eval_env.seed(eval_seed)
+            mean, std = evaluate_policy(_Zero(), eval_env, n_eval_episodes=args.eval_episodes)
+            reference = {"zero_residual_return_mean": float(mean), "zero_residual_return_std": float(std)}
+            if args.progress:
+                print(f"reference (zero residual = NSB expert) on the evaluation seeds: {mean:.2f} +/- {std:.2f}")
     if args.checkpoint_freq > 0:
         callbacks.append(CheckpointCallback(max(1, args.checkpoint_freq // n_entries),
                                             os.path.join(out, "checkpoints"), name_prefix="model"))
     config = dict(spec, ppo={k: getattr(args, k) for k in (
         "timesteps", "n_envs", "vec", "seed", "vecnormalize", "n_steps", "n_epochs",
-        "learning_rate", "gamma", "gae_lambda", "ent_coef", "clip_range", "net_arch")},
+        "learning_rate", "gamma", "gae_lambda", "ent_coef", "clip_range", "net_arch", "sde",
+        "sde_sample_freq")},
         batch_size=batch, log_std_init=log_std, label=label_of(spec),
         versions={"python": platform.python_version(), "torch": torch.__version__,
                   "stable_baselines3": sb3.__version__, "numpy": np.__version__})
@@ -156,7 +184,8 @@ def train(args) -> dict:
     venv.close()
     eval_env.close()
     summary = {"out": out, "label": config["label"], "timesteps": int(model.num_timesteps),
-               "wall_s": round(wall, 1), "steps_per_s": round(model.num_timesteps / wall, 1)}
+               "wall_s": round(wall, 1), "steps_per_s": round(model.num_timesteps / wall, 1),
+               "eval_seed": eval_seed, "reference": reference}
     with open(os.path.join(out, "summary.json"), "w") as f:
         json.dump(summary, f, indent=2)
     return summary
