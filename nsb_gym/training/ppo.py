@@ -6,6 +6,7 @@ with the defaults below on 2 CPU cores and writes a run folder::
     DIR/config.json       run spec (env, kwargs, residual, PPO settings, versions) for evaluate.py
     DIR/model.zip         final policy            DIR/vecnormalize.pkl   normalization statistics
     DIR/monitor.csv       training episodes       DIR/eval/              evaluations.npz, best_model.zip
+                                                  (with its config.json and vecnormalize.pkl)
     DIR/checkpoints/      periodic checkpoints    DIR/tb/                TensorBoard logs
 
 The residual policy starts from the expert: SB3 initialises the action head with gain 0.01 (mean
@@ -63,6 +64,7 @@ def build_parser(prog="ppo_residual.py") -> argparse.ArgumentParser:
     ap.add_argument("--gae-lambda", type=float, default=d["gae_lambda"])
     ap.add_argument("--ent-coef", type=float, default=d["ent_coef"])
     ap.add_argument("--clip-range", type=float, default=d["clip_range"])
+    ap.add_argument("--target-kl", type=float, default=None, help="stop an update's epochs past this KL")
     ap.add_argument("--log-std-init", type=float, default=None,
                     help="initial log std of the policy (default -1.0 residual, 0.0 scratch)")
     ap.add_argument("--net-arch", default=d["net_arch"], help="hidden sizes, comma separated")
@@ -131,7 +133,7 @@ def train(args) -> dict:
     model = PPO("MlpPolicy", venv, n_steps=args.n_steps, batch_size=batch, n_epochs=args.n_epochs,
                 learning_rate=args.learning_rate, gamma=args.gamma, gae_lambda=args.gae_lambda,
                 ent_coef=args.ent_coef, clip_range=args.clip_range, seed=args.seed, device="cpu",
-                use_sde=args.sde, sde_sample_freq=args.sde_sample_freq,
+                use_sde=args.sde, sde_sample_freq=args.sde_sample_freq, target_kl=args.target_kl,
                 policy_kwargs=dict(net_arch=arch, log_std_init=log_std),
                 tensorboard_log=os.path.join(out, "tb") if args.tensorboard else None, verbose=0)
     callbacks = []
@@ -144,7 +146,12 @@ def train(args) -> dict:
             def _on_step(self):
                 if self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:
                     self.eval_env.seed(eval_seed)
-                return super()._on_step()
+                best = self.best_mean_reward
+                ok = super()._on_step()
+                if self.best_mean_reward != best and isinstance(venv, VecNormalize):
+                    # eval/best_model.zip stays loadable by evaluate.py: its statistics and config
+                    venv.save(os.path.join(out, "eval", "vecnormalize.pkl"))
+                return ok
 
         callbacks.append(FixedSeedEval(eval_env, n_eval_episodes=args.eval_episodes,
                                        eval_freq=max(1, args.eval_freq // n_entries),
@@ -168,12 +175,14 @@ def train(args) -> dict:
     config = dict(spec, ppo={k: getattr(args, k) for k in (
         "timesteps", "n_envs", "vec", "seed", "vecnormalize", "n_steps", "n_epochs",
         "learning_rate", "gamma", "gae_lambda", "ent_coef", "clip_range", "net_arch", "sde",
-        "sde_sample_freq")},
+        "sde_sample_freq", "target_kl")},
         batch_size=batch, log_std_init=log_std, label=label_of(spec),
         versions={"python": platform.python_version(), "torch": torch.__version__,
                   "stable_baselines3": sb3.__version__, "numpy": np.__version__})
-    with open(os.path.join(out, "config.json"), "w") as f:
-        json.dump(config, f, indent=2)
+    for folder in (out, os.path.join(out, "eval")):
+        os.makedirs(folder, exist_ok=True)
+        with open(os.path.join(folder, "config.json"), "w") as f:
+            json.dump(config, f, indent=2)
     t0 = time.perf_counter()
     model.learn(args.timesteps, callback=CallbackList(callbacks), progress_bar=args.progress,
                 tb_log_name="ppo")
