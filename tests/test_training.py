@@ -64,7 +64,7 @@ def test_evaluate_on_the_trained_run(run_dir, tmp_path):
     table = (out / "results.md").read_text()
     for m in ("nsb", "layered", "motor_schema", "zero_residual", "ppo_residual_null"):
         assert f"| {m} |" in table
-    assert "| method | return | obstacle | barycenter | formation |" in table
+    assert "| method | return | Δ return vs nsb | obstacle | barycenter | formation |" in table
     assert "| nsb |" in text
     with open(out / "episodes.csv") as f:
         eps = list(csv.DictReader(f))

@@ -18,6 +18,10 @@ for ENV in Escort RigidFormation; do
   $PY train/ppo_residual.py --env "$ID" $COMMON --log-std-init -3 --project none --out "runs/$ENV-none" > "runs/$ENV-none.log" 2>&1 &
   $PY train/ppo_residual.py --env "$ID" $COMMON --no-residual --out "runs/$ENV-scratch" > "runs/$ENV-scratch.log" 2>&1 &
   wait
+  # final models, then the checkpoints selected on the fixed validation seeds (10000...)
   $PY train/evaluate.py --env "$ID" --model "runs/$ENV-null/model.zip" --model "runs/$ENV-none/model.zip" \
       --model "runs/$ENV-scratch/model.zip" --episodes "$EPISODES" --out "results/$ENV" --no-progress
+  $PY train/evaluate.py --env "$ID" --model "runs/$ENV-null/eval/best_model.zip" \
+      --model "runs/$ENV-none/eval/best_model.zip" --model "runs/$ENV-scratch/eval/best_model.zip" \
+      --episodes "$EPISODES" --out "results/$ENV-best" --no-progress
 done

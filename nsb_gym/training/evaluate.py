@@ -19,7 +19,9 @@ Metrics per episode:
   ``hold`` seconds (default 1 s) in a row, NaN if never; ``success``: whether that happened.
 
 The 95 % interval is the Student t half-width ``t(0.975, N-1) s / sqrt(N)``; time to success is
-averaged over the successful episodes only (their count is the success rate).
+averaged over the successful episodes only (their count is the success rate). When NSB is among
+the methods, the table adds the *paired* differences to NSB on the same seeds (return, and time to
+success over the seeds where both succeed), with their 95 % intervals.
 """
 
 from __future__ import annotations
@@ -173,6 +175,7 @@ def aggregate(rows) -> list:
     """One summary dict per method: ``<metric>_mean``, ``<metric>_ci95``, success rate."""
     methods = list(dict.fromkeys(r["method"] for r in rows))
     keys = [k for k in rows[0] if k not in ("method", "seed", "success")]
+    ref = {r["seed"]: r for r in rows if r["method"] == "nsb"}
     out = []
     for m in methods:
         rs = [r for r in rows if r["method"] == m]
@@ -182,6 +185,11 @@ def aggregate(rows) -> list:
             d[f"{k}_mean"], d[f"{k}_ci95"] = mean, half
             if k == "time_to_success":
                 d["n_success"] = cnt
+        if ref:
+            # paired differences against NSB on the same seeds (return: higher is better)
+            for k in ("return", "time_to_success"):
+                diff = [r[k] - ref[r["seed"]][k] for r in rs if r["seed"] in ref]
+                d[f"{k}_vs_nsb_mean"], d[f"{k}_vs_nsb_ci95"], _ = _ci(diff)
         out.append(d)
     return out
 
@@ -197,17 +205,24 @@ def _fmt(mean, half, digits=3):
 def markdown_table(summary, title="") -> str:
     """The summary as a markdown table (mean ± 95 % half-width)."""
     err_keys = [k[:-5] for k in summary[0] if k.startswith("final_") and k.endswith("_mean")]
-    head = (["method", "return"] + [k.replace("final_", "") for k in err_keys]
-            + ["collisions", "min sep (m)", "time to success (s)", "success"])
+    paired = "return_vs_nsb_mean" in summary[0]
+    head = (["method", "return"] + (["Δ return vs nsb"] if paired else [])
+            + [k.replace("final_", "") for k in err_keys]
+            + ["collisions", "min sep (m)", "time to success (s)"]
+            + (["Δ time vs nsb (s)"] if paired else []) + ["success"])
     lines = ([f"### {title}", ""] if title else []) + ["| " + " | ".join(head) + " |",
                                                         "|" + "---|" * len(head)]
     for d in summary:
         cells = [d["method"], _fmt(d["return_mean"], d["return_ci95"], 4)]
+        if paired:
+            cells.append(_fmt(d["return_vs_nsb_mean"], d["return_vs_nsb_ci95"]))
         cells += [_fmt(d[f"{k}_mean"], d[f"{k}_ci95"]) for k in err_keys]
         cells += [_fmt(d["collisions_mean"], d["collisions_ci95"]),
                   _fmt(d["min_separation_mean"], d["min_separation_ci95"]),
-                  _fmt(d["time_to_success_mean"], d["time_to_success_ci95"]),
-                  f"{d['success_rate']:.0%}"]
+                  _fmt(d["time_to_success_mean"], d["time_to_success_ci95"])]
+        if paired:
+            cells.append(_fmt(d["time_to_success_vs_nsb_mean"], d["time_to_success_vs_nsb_ci95"]))
+        cells.append(f"{d['success_rate']:.0%}")
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
