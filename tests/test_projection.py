@@ -366,6 +366,12 @@ def test_augmented_projection_equals_dense_reference(scene):
     np.testing.assert_allclose(out, ref, rtol=0, atol=TOL * max(1.0, np.abs(v).max()))
     # also accepts the flat (2n,) layout
     np.testing.assert_allclose(augmented_null_project(p, tasks, v.reshape(-1)), out, atol=0)
+    # both implementations (small dense SVD and the O(n) structured path) agree with the reference
+    from nsb_gym.controllers.projection import null_projector
+
+    for structured in (True, False):
+        got = null_projector(p, tasks, structured=structured).project(v)
+        np.testing.assert_allclose(got, ref, rtol=0, atol=TOL * max(1.0, np.abs(v).max()))
 
 
 def test_dense_reference_scene_covers_the_hard_cases():

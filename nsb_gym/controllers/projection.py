@@ -7,7 +7,8 @@ composition). A velocity correction projected by :math:`N_A` changes none of the
 :math:`J_i N_A \delta = 0` for every i. This is *not* the nested product :math:`N_1 N_2 \cdots`,
 which is not a projector when the null spaces are not orthogonal.
 
-Nothing of size (2n)^2 is built. The rows are split by structure:
+Above 16 robots nothing of size (2n)^2 is built and the rows are split by structure (up to 16
+robots one small dense SVD of the (m, 2n) rows is cheaper than the fixed cost of this path):
 
 * *local* rows touch one or two robots (obstacle rows, with the exact cross term of a robot-robot
   row; circle rows). Robots linked by local rows form small clusters (usually single robots); each
@@ -36,6 +37,7 @@ __all__ = ["augmented_jacobian", "augmented_null_project", "null_projector", "Nu
            "task_parts", "projector_from_parts"]
 
 _LOCAL_MAX_ROBOTS = 2  # rows touching more robots than this are handled as global rows
+_DENSE_MAX_ROBOTS = 16  # up to this many robots the rows go through one small dense SVD
 _ABS_TOL = 1e-12
 
 
@@ -70,11 +72,14 @@ def task_parts(p, tasks):
     return out
 
 
-def projector_from_parts(n, parts, rtol: float = 1e-9) -> "NullProjector":
-    """:class:`NullProjector` from :func:`task_parts` output (lets a caller reuse the parts)."""
+def projector_from_parts(n, parts, rtol: float = 1e-9, structured=None) -> "NullProjector":
+    """:class:`NullProjector` from :func:`task_parts` output (lets a caller reuse the parts).
+
+    ``structured``: None picks the dense SVD for at most 16 robots and the O(n) structured path
+    above; True or False forces one (both give the same projector)."""
     bases = [x for kind, x in parts if kind == "basis"]
     rows = _stack_entries([x for kind, x in parts if kind == "rows"])
-    return NullProjector(n, rows, bases, float(rtol))
+    return NullProjector(n, rows, bases, float(rtol), structured)
 
 
 def augmented_jacobian(p, tasks, exact: bool = True):
@@ -103,11 +108,25 @@ class NullProjector:
         n: robots; m: stacked rows of the row-type tasks.
     """
 
-    def __init__(self, n, rows, bases, rtol):
+    def __init__(self, n, rows, bases, rtol, structured=None):
         self.n = n
         self.r, self.c, self.v, self.m = rows
         self.rtol = rtol
         self._basis = None
+        self._rowbasis = None
+        if structured is None:
+            structured = n > _DENSE_MAX_ROBOTS
+        if not bases and not structured:
+            # a handful of robots: one small SVD of the (m, 2n) rows beats the structured path's
+            # fixed cost (the result is the same projector)
+            self._groups, self._G = [], None
+            if self.m:
+                J = np.zeros((self.m, 2 * n))
+                np.add.at(J, (self.r, self.c), self.v)
+                _, sv, vt = np.linalg.svd(J, full_matrices=False)
+                tol = max(_ABS_TOL, rtol * (sv[0] if sv.size else 0.0))
+                self._rowbasis = vt[sv > tol].T
+            return
         if bases:
             B = bases[0]
             for Bt in bases[1:]:
@@ -205,6 +224,9 @@ class NullProjector:
         x = np.asarray(v, dtype=np.float64).reshape(-1)
         if self._basis is not None:
             return (self._basis @ (self._basis.T @ x)).reshape(self.n, 2)
+        if self._rowbasis is not None:
+            R = self._rowbasis
+            return (x - R @ (R.T @ x)).reshape(self.n, 2)
         y = self._local(x[:, None])[:, 0]
         if self._G is not None:
             U = self._G
@@ -227,12 +249,13 @@ class NullProjector:
         return out
 
 
-def null_projector(p, tasks, rtol: float = 1e-9) -> NullProjector:
-    """Prepare :math:`N_A` of ``tasks`` at positions ``p`` (n, 2) (see the module docstring)."""
+def null_projector(p, tasks, rtol: float = 1e-9, structured=None) -> NullProjector:
+    """Prepare :math:`N_A` of ``tasks`` at positions ``p`` (n, 2) (see the module docstring;
+    ``structured`` as in :func:`projector_from_parts`)."""
     p = as_positions(p)
     if not (isinstance(rtol, (int, float, np.floating)) and np.isfinite(rtol) and 0 < rtol < 1):
         raise InvalidInput(f"rtol: expected a float in (0, 1), got {rtol!r}")
-    return projector_from_parts(p.shape[0], task_parts(p, tasks), rtol)
+    return projector_from_parts(p.shape[0], task_parts(p, tasks), rtol, structured)
 
 
 def augmented_null_project(p, tasks, v, rtol: float = 1e-9) -> np.ndarray:
