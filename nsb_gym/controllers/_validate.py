@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .errors import InvalidGain, InvalidInput
@@ -9,12 +11,20 @@ from .errors import InvalidGain, InvalidInput
 __all__ = ["as_positions", "as_velocities", "as_vector", "check_gain", "as_points", "as_segments"]
 
 
+def _all_finite(a: np.ndarray) -> bool:
+    """Whether every element of the float64 array ``a`` is finite (cheap: a finite sum proves it;
+    only an overflowing sum of finite values needs the element-wise test)."""
+    if a.size <= 8:
+        return all(map(math.isfinite, a.ravel().tolist()))
+    return math.isfinite(np.add.reduce(a, axis=None)) or bool(np.isfinite(a).all())
+
+
 def as_positions(p, name: str = "p") -> np.ndarray:
     """Return ``p`` as a finite float64 (n, 2) array, n >= 1, or raise :class:`InvalidInput`."""
     a = np.asarray(p, dtype=np.float64)
     if a.ndim != 2 or a.shape[1] != 2 or a.shape[0] < 1:
         raise InvalidInput(f"{name}: expected an (n, 2) array of planar positions in m, got shape {a.shape}")
-    if not np.isfinite(a).all():
+    if not _all_finite(a):
         raise InvalidInput(f"{name}: contains NaN or inf; positions must be finite")
     return a
 
@@ -27,7 +37,7 @@ def as_velocities(v, n: int, name: str = "v") -> np.ndarray:
             a = a.reshape(n, 2)
         else:
             raise InvalidInput(f"{name}: expected shape ({n}, 2) (or ({2 * n},)), got {a.shape}")
-    if not np.isfinite(a).all():
+    if not _all_finite(a):
         raise InvalidInput(f"{name}: contains NaN or inf")
     return a
 
@@ -43,7 +53,7 @@ def as_vector(x, m: int, name: str, allow_scalar: bool = False) -> np.ndarray:
         else:
             hint = " or a scalar" if allow_scalar else ""
             raise InvalidInput(f"{name}: expected shape ({m},){hint}, got {a.shape}")
-    if not np.isfinite(a).all():
+    if not _all_finite(a):
         raise InvalidInput(f"{name}: contains NaN or inf")
     return a
 
@@ -81,7 +91,7 @@ def as_points(points, name: str = "points") -> np.ndarray:
         return np.zeros((0, 2))
     if a.ndim != 2 or a.shape[1] != 2:
         raise InvalidInput(f"{name}: expected a (k, 2) array of points in m, got shape {a.shape}")
-    if not np.isfinite(a).all():
+    if not _all_finite(a):
         raise InvalidInput(f"{name}: contains NaN or inf")
     return a.copy()
 
@@ -97,6 +107,6 @@ def as_segments(segments, name: str = "segments") -> np.ndarray:
         a = a[None]
     if a.ndim != 3 or a.shape[1:] != (2, 2):
         raise InvalidInput(f"{name}: expected a (k, 2, 2) array [[a, b], ...] in m, got {a.shape}")
-    if not np.isfinite(a).all():
+    if not _all_finite(a):
         raise InvalidInput(f"{name}: contains NaN or inf")
     return a.copy()

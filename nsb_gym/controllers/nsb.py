@@ -112,8 +112,9 @@ def compose(p, stack) -> np.ndarray:
     p = as_positions(p)
     levels = _levels(stack)
     v = None
+    shared = {}
     for task, sd, sdd in reversed(levels):
-        state = task._prepare(p)
+        state = task._prepare_shared(p, shared)
         vi = task._velocity(state, sd, sdd)[0]
         v = vi if v is None else vi + task._null(state, v)
     return v
@@ -128,8 +129,9 @@ def compose_terms(p, stack) -> ComposeTerms:
     p = as_positions(p)
     levels = _levels(stack)
     states, terms = [], []
+    shared = {}
     for task, sd, sdd in levels:
-        st = task._prepare(p)
+        st = task._prepare_shared(p, shared)
         vi, sig, e = task._velocity(st, sd, sdd)
         c = vi
         for higher, hst in zip(reversed([lv[0] for lv in levels[:len(states)]]), reversed(states)):
@@ -152,8 +154,9 @@ def layered(p, stack, tolerance: float = 1e-3) -> np.ndarray:
     n = p.shape[0]
     v = np.zeros((n, 2))
     free = np.ones(n, dtype=bool)
+    shared = {}
     for task, sd, sdd in _levels(stack):
-        st = task._prepare(p)
+        st = task._prepare_shared(p, shared)
         vi, _, e = task._velocity(st, sd, sdd)
         take = free & task._active_vehicles(st, e, tolerance)
         v[take] = vi[take]
@@ -174,8 +177,9 @@ def motor_schema(p, stack, weights=None, max_speed=None) -> np.ndarray:
     if w.shape != (len(levels),) or not np.isfinite(w).all():
         raise InvalidInput(f"weights: expected {len(levels)} finite weights, got {w.shape}")
     v = np.zeros_like(p)
+    shared = {}
     for wi, (task, sd, sdd) in zip(w, levels):
-        v += wi * task._velocity(task._prepare(p), sd, sdd)[0]
+        v += wi * task._velocity(task._prepare_shared(p, shared), sd, sdd)[0]
     return saturate(v, max_speed)
 
 

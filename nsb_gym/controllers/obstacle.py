@@ -20,6 +20,12 @@ obstacle points held fixed (block-diagonal, r_i^T on vehicle i only), which is w
 (-r_i^T on vehicle j's columns) for analysis; it equals the finite-difference derivative of
 :meth:`value`. A vehicle exactly on its obstacle has an undefined direction: its row is zero (zero
 velocity, identity projector), never NaN.
+
+Search. The task only needs obstacles within the activation ranges, so from ``_GRID_MIN`` robots on
+the closest obstacles are found on a cell grid in O(n) (:func:`_closest_grid`: robots sorted by
+cell, candidates read from a few contiguous runs, exact distances only for those), with the same
+arithmetic as the dense search and hence the same result; robot-robot ties go to the lower index.
+Smaller teams, unbounded ranges and degenerate layouts use the dense / k-d tree search.
 """
 
 from __future__ import annotations
@@ -28,7 +34,7 @@ import numpy as np
 
 from ._validate import as_points, as_positions, as_segments, as_vector
 from .errors import TaskDefinitionError
-from .tasks import Task, _blocks_to_coo, _blocks_to_dense
+from .tasks import Task, _as_rows, _blocks_to_coo, _blocks_to_dense, _z
 
 __all__ = ["ObstacleAvoidance", "ClosestObstacles", "closest_obstacles", "segment_closest_points",
            "KIND_NONE", "KIND_POINT",
@@ -98,10 +104,256 @@ def closest_obstacles(p, points=None, segments=None, avoid_robots=True,
     return _closest(p, pts, seg, avoid_robots, robot_range)
 
 
-def _closest(p, pts, seg, avoid_robots, robot_range, static_range=np.inf) -> ClosestObstacles:
-    """Closest obstacle among static ones nearer than ``static_range`` and robots nearer than
-    ``robot_range`` (ties: static first)."""
+_GRID_MIN = 96  # from this many robots on, searches with finite ranges use the cell grid below
+_GRID_ROWS = 3  # grid rows per range: cells are w = R (1 + slack) wide and w / _GRID_ROWS high
+_GRID_SLACK = 1e-6  # relative margin of the cell width over the range (covers rounding)
+_GRID_CELLS = 16  # most grid cells per robot (sparser swarms use the dense / k-d tree search)
+_GRID_BUDGET = 48  # most robot-robot candidates per robot (denser swarms use the k-d tree)
+_GRID_CHUNK = 1024  # robots per block of the robot-robot candidate table (small temporaries)
+
+
+class _Statics:
+    """Point and segment obstacles as one list of segments [a, a + ab] (a point is a segment of
+    length 0, for which the closest-point formula gives the point itself, bit for bit), with the
+    grid windows of :func:`_closest_grid` cached per cell size and range."""
+
+    __slots__ = ("k", "kp", "az", "abz", "ab2", "kind", "local", "scale", "_windows")
+
+    def __init__(self, pts, seg):
+        a = np.concatenate([pts, seg[:, 0, :]])
+        ab = np.concatenate([np.zeros_like(pts), seg[:, 1, :] - seg[:, 0, :]])
+        self.k, self.kp = a.shape[0], pts.shape[0]
+        self.kind = np.where(np.arange(self.k) < self.kp, KIND_POINT, KIND_SEGMENT)
+        self.local = np.arange(self.k) - np.where(self.kind == KIND_SEGMENT, self.kp, 0)
+        self.az, self.abz = _z(a).copy(), _z(ab).copy()
+        ab2 = ab[:, 0] * ab[:, 0] + ab[:, 1] * ab[:, 1]
+        # t = (p - a).ab / |ab|^2 with t = 0 for zero-length segments, as in segment_closest_points
+        self.ab2 = np.where(ab2 > 0, ab2, 1.0)
+        self.scale = float(np.abs(np.concatenate([a, a + ab])).max(initial=0.0))
+        self._windows = {}
+
+    def windows(self, w, h, reach):
+        """(3, P) array of (column, first row, last row + 1) and the (P,) obstacle of each of the
+        P (obstacle, column) pairs of grid cells (c, r) = [c w, (c + 1) w) x [r h, (r + 1) h)
+        (absolute coordinates) that can hold a robot nearer than ``reach`` to the obstacle."""
+        key = (w, h, reach)
+        out = self._windows.get(key)
+        if out is None:
+            if len(self._windows) > 8:
+                self._windows.clear()
+            out = self._windows[key] = self._make_windows(w, h, reach)
+        return out
+
+    def _make_windows(self, w, h, reach):
+        hs = reach * (1.0 + _GRID_SLACK) + 1e-12 * (self.scale + reach)
+        ax, ay, abx, aby = self.az.real, self.az.imag, self.abz.real, self.abz.imag
+        bx = ax + abx
+        c_first = np.floor((np.minimum(ax, bx) - hs) / w)
+        ncol = (np.floor((np.maximum(ax, bx) + hs) / w) - c_first + 1.0).astype(np.intp)
+        col = _ragged(np.zeros(self.k, dtype=np.intp), ncol)[0]
+        s = np.repeat(np.arange(self.k), ncol)
+        c = c_first[s] + col
+        # the part of the obstacle whose x is within hs of the column, as a range of t
+        ax, ay, abx, aby = ax[s], ay[s], abx[s], aby[s]
+        steep = np.abs(abx) <= 1e-12 * np.sqrt(abx * abx + aby * aby)  # points, vertical segments
+        inv = np.where(steep, 0.0, 1.0 / np.where(steep, 1.0, abx))
+        ta, tb = (c * w - hs - ax) * inv, ((c + 1.0) * w + hs - ax) * inv
+        tlo = np.where(steep, 0.0, np.clip(np.minimum(ta, tb), 0.0, 1.0))
+        thi = np.where(steep, 1.0, np.clip(np.maximum(ta, tb), 0.0, 1.0))
+        ya, yb = ay + tlo * aby, ay + thi * aby
+        rlo = np.floor((np.minimum(ya, yb) - hs) / h)
+        rhi = np.floor((np.maximum(ya, yb) + hs) / h) + 1.0
+        return np.stack([c, rlo, rhi]), s
+
+
+def _ragged(lo, cnt):
+    """Concatenated index ranges [lo_g, lo_g + cnt_g), the start of each range in the result and
+    the total length."""
+    first = np.cumsum(cnt)
+    total = int(first[-1]) if cnt.size else 0
+    first -= cnt
+    return np.arange(total) + np.repeat(lo - first, cnt), first, total
+
+
+def _nearest_in_runs(i, xs, ys, zp, op, first, width):
+    """Nearest other robot of the robots at sorted positions ``i`` (coordinates ``xs``, ``ys``)
+    among their three runs of the sorted robots, read as a padded (3 width, m) table: run 0
+    (column cx - 1) backwards from its last entry ``first[0]``, runs 1 (the robot's own column) and
+    2 (cx + 1) forwards from ``first[1]``, ``first[2]``. Entries past a run are other real robots,
+    which cannot change the nearest robot within range, or the far-away sentinels at the end of
+    ``zp`` (also reached by negative indices); the robot itself only appears in its own run.
+    Returns the squared distance (the dense search's arithmetic) and the lowest original index
+    (``op``) among exact ties."""
+    m = xs.shape[0]
+    jj = (first + (np.arange(width)[:, None, None] * _RUN_STEP)).reshape(3 * width, m)
+    zj = zp[jj]
+    d2 = xs - zj.real
+    d2 *= d2
+    dy = ys - zj.imag
+    dy *= dy
+    d2 += dy
+    # the robot itself: entry i - first[1] of run 1 (row 3 k + 1)
+    d2.reshape(-1)[(3 * np.minimum(i - first[1], width - 1) + 1) * m + np.arange(m)] = np.inf
+    mn = d2.min(axis=0)
+    jr = np.where(d2 == mn, op[jj], op.shape[0]).min(axis=0)
+    return mn, jr
+
+
+_RUN_STEP = np.array([[-1], [1], [1]])  # run 0 is read backwards
+
+
+def _closest_grid(p, st, avoid_robots, robot_range, static_range):
+    """:func:`_closest` for finite ranges, O(n) on a cell grid.
+
+    Cells are ``w`` (the robot range, or the static one without robots, plus a relative slack)
+    wide and ``h = w / _GRID_ROWS`` high; the robots are sorted by cell (column-major) and a
+    table gives each cell's first robot. A robot's neighbours within ``w`` are in its own and the
+    two adjacent columns, rows ``r - _GRID_ROWS .. r + _GRID_ROWS``: three contiguous runs of the
+    sorted robots, read as a padded table. Each static obstacle's possible robots are likewise a
+    few runs (cached per obstacle set). Exact distances are computed only for those candidates,
+    with the arithmetic of the dense search, so the result is the same (robot ties: lowest
+    index). Returns None when the grid would be much larger than the swarm, the swarm is very
+    crowded or the coordinates are too large for the slack; the caller then searches densely.
+    """
     n = p.shape[0]
+    robots = avoid_robots and n > 1
+    q = _GRID_ROWS
+    w = (float(robot_range) if robots else float(static_range)) * (1.0 + _GRID_SLACK)
+    h = w / q
+    z = _z(p)
+    cxy = np.divide(p.T, np.array([[w], [h]]), order="C")  # (2, n): column and row of each robot
+    np.floor(cxy, out=cxy)
+    (cx_lo, cy_lo), (cx_hi, cy_hi) = cxy.min(axis=1).tolist(), cxy.max(axis=1).tolist()
+    big = max(-cx_lo, cx_hi + 1.0) * w + max(-cy_lo, cy_hi + 1.0) * h
+    if 64.0 * np.spacing(big) > _GRID_SLACK * h:
+        return None
+    c0, r0 = cx_lo - 1.0, cy_lo - q
+    nx, ny = int(cx_hi - c0) + 2, int(cy_hi - r0) + q + 1
+    cells = nx * ny
+    if cells > _GRID_CELLS * n + 4096:
+        return None
+    ids = cxy[0] * ny
+    ids += cxy[1]
+    ids -= c0 * ny + r0
+    ids = ids.astype(np.intp)  # cell index, column-major
+    order = np.argsort(ids.astype(np.uint16) if cells < 65536 else ids, kind="stable")
+    start = np.empty(cells + 1, dtype=np.intp)  # first sorted robot of each cell
+    start[0] = 0
+    np.cumsum(np.bincount(ids, minlength=cells), out=start[1:])
+    zs = z[order]
+
+    # ---- robots: nearest other robot within robot_range
+    if robots:
+        off = np.array([-ny - q, -ny + q + 1, -q, q + 1, ny - q, ny + q + 1])
+        g = start[ids[order] + off[:, None]]  # (6, n): runs of columns cx - 1, cx, cx + 1
+        run = g[1::2] - g[0::2]
+        longest = run.max(axis=0)
+        # pad to a width that covers all but a few robots; those get a table of their own
+        hist = np.bincount(longest).tolist()
+        width = narrow = len(hist) - 1
+        over = 0  # robots with a run longer than narrow
+        while narrow > 1 and over + hist[narrow] <= n >> 5:
+            over += hist[narrow]
+            narrow -= 1
+        wide = np.flatnonzero(longest > narrow) if narrow < width else None
+        if 3 * narrow * n + (0 if wide is None else 3 * width * wide.size) > _GRID_BUDGET * n:
+            return None
+        zp = np.empty(n + width, dtype=np.complex128)
+        zp[:n], zp[n:] = zs, complex(np.inf, np.inf)
+        op = np.empty(n + width, dtype=np.intp)
+        op[:n], op[n:] = order, n
+        first = g[[1, 2, 4]]  # last entry of run 0, first entries of runs 1 and 2
+        first[0] -= 1
+        xs, ys = zs.real.copy(), zs.imag.copy()
+        mn, jr = np.empty(n), np.empty(n, dtype=np.intp)
+        for a in range(0, n, _GRID_CHUNK):  # blocks keep the temporaries small (no page faults)
+            b = min(a + _GRID_CHUNK, n)
+            mn[a:b], jr[a:b] = _nearest_in_runs(np.arange(a, b), xs[a:b], ys[a:b], zp, op,
+                                                first[:, a:b], narrow)
+        if wide is not None:
+            mn[wide], jr[wide] = _nearest_in_runs(wide, xs[wide], ys[wide], zp, op,
+                                                  first[:, wide], width)
+        dr = np.sqrt(mn)
+
+    # ---- static obstacles: nearest within static_range; ties: points first, then lower index
+    dist = np.full(n, np.inf)
+    point = z.copy()
+    kind = np.zeros(n, dtype=np.int64)
+    index = np.full(n, -1, dtype=np.int64)
+    ds = None
+    if st.k:
+        win, s = st.windows(w, h, float(static_range))
+        rel = win - np.array([[c0], [r0], [r0]])
+        np.maximum(rel, 0.0, out=rel)
+        np.minimum(rel, np.array([[nx - 1], [ny], [ny]]), out=rel)
+        rel[0] *= ny
+        g = start[(rel[1:] + rel[0]).astype(np.intp)]
+        cnt = g[1] - g[0]
+        j, _, total = _ragged(g[0], cnt)
+        if total:
+            s = np.repeat(s, cnt)
+            pz = zs[j]
+            az, abz = st.az[s], st.abz[s]
+            u = pz - az
+            t = u.real * abz.real
+            t += u.imag * abz.imag
+            t /= st.ab2[s]
+            np.maximum(t, 0.0, out=t)
+            np.minimum(t, 1.0, out=t)
+            qz = az + t * abz
+            e = pz - qz
+            e2 = e.real * e.real
+            e2 += e.imag * e.imag
+            d = np.sqrt(e2)
+            keep = np.flatnonzero(d < static_range)
+            if keep.size:
+                j, s, e2, d = j[keep], s[keep], e2[keep], d[keep]
+                # per robot: nearest by d, then points first, then by d2, then by index (the
+                # candidates are in obstacle order and the sort is stable)
+                o = np.lexsort((e2, s >= st.kp, d, j))
+                jo = j[o]
+                first = np.ones(o.size, dtype=bool)
+                np.not_equal(jo[1:], jo[:-1], out=first[1:])
+                o = o[first]
+                jb, sb, db = jo[first], s[o], d[o]
+                rows = order[jb]
+                dist[rows] = db
+                point[rows] = qz[keep[o]]
+                kind[rows] = st.kind[sb]
+                index[rows] = st.local[sb]
+                if robots:
+                    ds = np.full(n, float(robot_range))
+                    ds[jb] = np.minimum(db, robot_range)
+    # ---- robots where nearer than the static obstacle (ties: static)
+    if robots:
+        if ds is None:
+            better = np.flatnonzero(dr < robot_range)
+        else:
+            better = np.flatnonzero(dr < ds)
+        jb = jr[better]
+        rows = order[better]
+        dist[rows] = dr[better]
+        point[rows] = z[jb]
+        kind[rows] = KIND_ROBOT
+        index[rows] = jb
+    return ClosestObstacles(dist, _as_rows(point), kind, index)
+
+
+def _closest(p, pts, seg, avoid_robots, robot_range, static_range=np.inf,
+             statics=None) -> ClosestObstacles:
+    """Closest obstacle among static ones nearer than ``static_range`` and robots nearer than
+    ``robot_range`` (ties: static first, then the lower index; ``statics``: a :class:`_Statics`
+    of ``pts`` and ``seg``, built here if None)."""
+    n = p.shape[0]
+    if n >= _GRID_MIN:
+        robots = avoid_robots and n > 1
+        nst = pts.shape[0] + seg.shape[0]
+        if ((robots or nst) and (not robots or np.isfinite(robot_range))
+                and (not nst or np.isfinite(static_range))):
+            st = _Statics(pts, seg) if statics is None else statics
+            c = _closest_grid(p, st, avoid_robots, robot_range, static_range)
+            if c is not None:
+                return c
     dist = np.full(n, np.inf)
     point = p.copy()
     kind = np.zeros(n, dtype=np.int64)
@@ -140,10 +392,12 @@ def _closest(p, pts, seg, avoid_robots, robot_range, static_range=np.inf) -> Clo
 
 
 class _ObstacleState:
-    __slots__ = ("n", "closest", "active", "dist", "r")
+    __slots__ = ("n", "closest", "active", "dist", "r", "rz", "inv")
 
-    def __init__(self, n, closest, active, dist, r):
+    def __init__(self, n, closest, active, dist, r, inv):
         self.n, self.closest, self.active, self.dist, self.r = n, closest, active, dist, r
+        self.rz = _z(r)  # the rows r_i as complex numbers
+        self.inv = inv  # damped 1 / |r_i|^2 of the active rows
 
 
 class ObstacleAvoidance(Task):
@@ -199,6 +453,7 @@ class ObstacleAvoidance(Task):
         """Replace the point and segment obstacles (copied); e.g. a moving ball each step."""
         self._points = as_points(points)
         self._segments = as_segments(segments)
+        self._statics = None  # built on first use by a large team (see _closest_grid)
 
     @property
     def points(self) -> np.ndarray:
@@ -220,16 +475,27 @@ class ObstacleAvoidance(Task):
         return self._prepare(as_positions(p)).active
 
     def _prepare(self, p):
+        if self._statics is None and p.shape[0] >= _GRID_MIN:
+            self._statics = _Statics(self._points, self._segments)
         c = _closest(p, self._points, self._segments, self.avoid_robots, self.robot_activation_range,
-                     self.activation_range)
-        active = np.flatnonzero(np.isfinite(c.dist))
+                     self.activation_range, self._statics)
+        n = p.shape[0]
+        active = np.flatnonzero(c.dist < np.inf)
         dist = c.dist[active]
-        diff = p[active] - c.point[active]
-        r = np.divide(diff, dist[:, None], out=np.zeros_like(diff), where=dist[:, None] > 0)
-        return _ObstacleState(p.shape[0], c, active, dist, r)
+        diff = _as_rows(_z(p)[active] - _z(c.point)[active])
+        if np.count_nonzero(dist) == dist.size:
+            r = np.empty(diff.shape)
+            np.divide(diff[:, 0], dist, out=r[:, 0])
+            np.divide(diff[:, 1], dist, out=r[:, 1])
+        else:  # a robot on its obstacle: zero row
+            r = np.divide(diff, dist[:, None], out=np.zeros_like(diff), where=dist[:, None] > 0)
+        inv = self._inv_sq(r[:, 0] * r[:, 0] + r[:, 1] * r[:, 1])
+        return _ObstacleState(n, c, active, dist, r, inv)
 
     def _sigma_d(self, sigma_d, m, state):
         if sigma_d is None:
+            if self.robot_safe_distance == self.safe_distance:
+                return np.full(m, self.safe_distance)
             robot = state.closest.kind[state.active] == KIND_ROBOT
             return np.where(robot, self.robot_safe_distance, self.safe_distance)
         return as_vector(sigma_d, m, "sigma_d", allow_scalar=True)
@@ -242,20 +508,21 @@ class ObstacleAvoidance(Task):
         return s.dist.copy()
 
     def _pinv(self, s, x):
-        v = np.zeros((s.n, 2))
+        v = np.zeros(s.n, dtype=np.complex128)
         if s.active.size:
             # |r_i| is 1 (exact inverse) or 0 (robot on its obstacle: damped to a zero row)
-            s2 = np.einsum("ij,ij->i", s.r, s.r)
-            v[s.active] = s.r * (x * self._inv_sq(s2))[:, None]
-        return v
+            v[s.active] = s.rz * (x * s.inv)
+        return v.view(np.float64).reshape(s.n, 2)
 
     def _null(self, s, v):
+        out = np.array(v, dtype=np.float64, order="C")
         if not s.active.size:
-            return v.copy()
-        out = v.copy()
-        va = v[s.active]
-        s2 = np.einsum("ij,ij->i", s.r, s.r)
-        out[s.active] = va - s.r * (np.einsum("ij,ij->i", s.r, va) * self._inv_sq(s2))[:, None]
+            return out
+        oz = out.view(np.complex128).reshape(s.n)
+        va = oz[s.active].view(np.float64).reshape(-1, 2)
+        r = s.r
+        jv = va[:, 0] * r[:, 0] + va[:, 1] * r[:, 1]
+        oz[s.active] = _z(va) - s.rz * (jv * s.inv)
         return out
 
     def _jacobian(self, s):

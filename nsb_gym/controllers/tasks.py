@@ -51,7 +51,9 @@ class Task:
 
     Subclasses implement ``_prepare(p) -> state`` (geometry shared by the other hooks),
     ``_dim(state)``, ``_value(state)``, ``_pinv(state, x)`` (:math:`J^\\dagger x`, returning (n, 2)),
-    ``_null(state, v)`` (:math:`(I - J^\\dagger J) v`) and ``_jacobian(state)``.
+    ``_null(state, v)`` (:math:`(I - J^\\dagger J) v`) and ``_jacobian(state)``; optionally
+    ``_prepare_shared(p, shared)``, the ``_prepare`` the compositions call, which may reuse geometry
+    other levels of the same stack already computed (``shared``, one dict per evaluation).
 
     Args:
         gain: Lambda, a positive scalar or an (m, m) symmetric positive-definite matrix.
@@ -94,9 +96,25 @@ class Task:
             )
         return g @ e
 
+    def _prepare_shared(self, p, shared: dict):
+        """``_prepare(p)`` for a composition: ``shared`` is a dict that lives for one evaluation of
+        a stack at ``p``, where tasks may keep geometry other tasks reuse (e.g. the deviations
+        from the barycenter)."""
+        return self._prepare(p)
+
+    def _inv_sq_scalar(self, s2: float) -> float:
+        """:meth:`_inv_sq` of one Python float (the same arithmetic, without array overhead)."""
+        eps2 = self.damping_eps**2
+        if s2 < eps2:
+            return 1.0 / (s2 + self.damping_max**2 * (1.0 - s2 / eps2))
+        return 1.0 / (s2 + 0.0)
+
     def _inv_sq(self, s2: np.ndarray) -> np.ndarray:
         """1 / (s^2 + lambda^2(s)) with the variable damping of the module docstring."""
         eps2 = self.damping_eps**2
+        s2 = np.asarray(s2)
+        if s2.size == 0 or s2.min() >= eps2:  # no damping (the common case): the same 1 / s^2
+            return 1.0 / s2
         lam2 = np.where(s2 < eps2, self.damping_max**2 * (1.0 - s2 / eps2), 0.0)
         return 1.0 / (s2 + lam2)
 
@@ -174,6 +192,46 @@ class Task:
         return f"{type(self).__name__}(gain={self._gain!r})"
 
 
+def _z(a: np.ndarray) -> np.ndarray:
+    """An (n, 2) float64 array as n complex numbers x + iy (a view when ``a`` is C-contiguous)."""
+    return np.ascontiguousarray(a).view(np.complex128).reshape(a.shape[0])
+
+
+def _as_rows(z: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`_z`: n complex numbers as an (n, 2) float64 array (a view)."""
+    return z.view(np.float64).reshape(z.shape[0], 2)
+
+
+def _colsum(a: np.ndarray) -> complex:
+    """``a.sum(axis=0)`` of an (n, 2) float64 array as x + iy, bit for bit (NumPy adds the rows of
+    an (n, 2) array one after the other; a complex cumulative sum does the same, much faster)."""
+    return complex(np.add.accumulate(_z(a))[-1])
+
+
+def _zmean(a: np.ndarray) -> complex:
+    """``a.mean(axis=0)`` of an (n, 2) float64 array as x + iy, bit for bit (see :func:`_colsum`;
+    complex addition and subtraction act on the parts separately, so they are exact too)."""
+    n = a.shape[0]
+    s = np.add.accumulate(_z(a))[-1]
+    return complex(s.real / n, s.imag / n)
+
+
+def _scale_cols(a: np.ndarray, cx: float, cy: float) -> np.ndarray:
+    """``a * [cx, cy]`` for an (n, 2) array, one column at a time (the broadcast over rows of two
+    is much slower in NumPy)."""
+    out = np.empty(a.shape)
+    np.multiply(a[:, 0], cx, out=out[:, 0])
+    np.multiply(a[:, 1], cy, out=out[:, 1])
+    return out
+
+
+def _filled(n: int, c: complex) -> np.ndarray:
+    """(n, 2) array whose rows are all (c.real, c.imag)."""
+    z = np.empty(n, dtype=np.complex128)
+    z.fill(c)
+    return _as_rows(z)
+
+
 def _blocks_to_coo(rows: np.ndarray, which=None, row_ids=None):
     """Entries (r, c, v) of row ``row_ids[k]`` holding rows[k] (2,) at vehicle which[k]'s columns
     (defaults: k)."""
@@ -209,13 +267,14 @@ class Barycenter(Task):
         return p.shape[0]
 
     def _value(self, p):
-        return p.mean(axis=0)
+        m = _zmean(p)
+        return np.array([m.real, m.imag])
 
     def _pinv(self, p, x):
-        return np.broadcast_to(x, p.shape).copy()
+        return _filled(p.shape[0], complex(x[0], x[1]))
 
     def _null(self, p, v):
-        return v - v.mean(axis=0)
+        return _as_rows(_z(v) - _zmean(v))
 
     def _jacobian(self, p):
         n = p.shape[0]
@@ -229,7 +288,21 @@ class _Deviation:
 
     def __init__(self, p):
         self.n = p.shape[0]
-        self.d = p - p.mean(axis=0)
+        self.d = _as_rows(_z(p) - _zmean(p))
+
+
+def _deviation(p, shared: dict) -> _Deviation:
+    """The :class:`_Deviation` of ``p``, computed once per composition (see ``_prepare_shared``)."""
+    dev = shared.get(_Deviation)
+    if dev is None:
+        dev = shared[_Deviation] = _Deviation(p)
+    return dev
+
+
+class _AxisDeviation:
+    """Deviations with the per-axis sums of squares and damped inverses of AxisVariance."""
+
+    __slots__ = ("n", "d", "sqx", "sqy", "invx", "invy")
 
 
 class Variance(Task):
@@ -247,6 +320,9 @@ class Variance(Task):
 
     def _prepare(self, p):
         return _Deviation(p)
+
+    def _prepare_shared(self, p, shared):
+        return _deviation(p, shared)
 
     @staticmethod
     def _n(s):
@@ -281,24 +357,34 @@ class AxisVariance(Task):
     """
 
     def _prepare(self, p):
-        return _Deviation(p)
+        return self._prepare_shared(p, {})
+
+    def _prepare_shared(self, p, shared):
+        dev = _deviation(p, shared)
+        s = _AxisDeviation()
+        s.n, s.d = n, d = dev.n, dev.d
+        sq = _colsum(d * d)
+        s.sqx, s.sqy = sq.real, sq.imag
+        k2 = (2.0 / n) ** 2
+        s.invx, s.invy = self._inv_sq_scalar(k2 * sq.real), self._inv_sq_scalar(k2 * sq.imag)
+        return s
 
     @staticmethod
     def _n(s):
         return s.n
 
     def _value(self, s):
-        return np.einsum("ij,ij->j", s.d, s.d) / s.n
-
-    def _inv(self, s):
-        return self._inv_sq((2.0 / s.n) ** 2 * np.einsum("ij,ij->j", s.d, s.d))
+        return np.array([s.sqx / s.n, s.sqy / s.n])
 
     def _pinv(self, s, x):
-        return s.d * ((2.0 / s.n) * x * self._inv(s))
+        k = 2.0 / s.n
+        return _scale_cols(s.d, k * float(x[0]) * s.invx, k * float(x[1]) * s.invy)
 
     def _null(self, s, v):
-        jv = (2.0 / s.n) * np.einsum("ij,ij->j", s.d, v)
-        return v - s.d * ((2.0 / s.n) * jv * self._inv(s))
+        k = 2.0 / s.n
+        jv = _colsum(s.d * v)
+        jx, jy = k * jv.real, k * jv.imag
+        return v - _scale_cols(s.d, k * jx * s.invx, k * jy * s.invy)
 
     def _jacobian(self, s):
         J = np.zeros((2, 2 * s.n))
@@ -319,6 +405,9 @@ class RigidFormation(Task):
     def _prepare(self, p):
         return _Deviation(p)
 
+    def _prepare_shared(self, p, shared):
+        return _deviation(p, shared)
+
     @staticmethod
     def _n(s):
         return s.n
@@ -328,10 +417,10 @@ class RigidFormation(Task):
 
     def _pinv(self, s, x):
         x = x.reshape(s.n, 2)
-        return x - x.mean(axis=0)
+        return _as_rows(_z(x) - _zmean(x))
 
     def _null(self, s, v):
-        return np.broadcast_to(v.mean(axis=0), v.shape).copy()
+        return _filled(s.n, _zmean(v))
 
     def _jacobian(self, s):
         n = s.n
