@@ -28,6 +28,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
+from ..controllers import METHODS, saturate
 from ..controllers.projection import projector_from_parts, task_parts
 
 __all__ = ["ResidualNSB", "ResidualNSBParallel", "ResidualCore", "PROJECTIONS", "SATURATIONS"]
@@ -74,8 +75,6 @@ class ResidualCore:
             raise ValueError(f"levels: expected None or an integer >= 0, got {levels!r}")
         if saturation not in SATURATIONS:
             raise ValueError(f"saturation: expected one of {SATURATIONS}, got {saturation!r}")
-        from ..controllers import METHODS
-
         if expert_method not in METHODS:
             raise ValueError(f"expert_method: expected one of {METHODS}, got {expert_method!r}")
         self.mission = mission
@@ -143,13 +142,18 @@ class ResidualCore:
         saturated = bool(np.any(np.einsum("ij,ij->i", s, s) > 1.0 + 1e-12))
         if saturated and self.saturation == "uniform":
             s = e + _uniform_factor(e, d) * d
-        norm = np.hypot(s[:, 0], s[:, 1])
-        u = np.where(norm[:, None] > 1.0, s / np.maximum(norm, 1e-300)[:, None], s)
+        u = saturate(s, 1.0)
         violation = proj.violation((u - e)[alive]) if proj is not None else 0.0
         broken = proj is not None and violation > _BROKEN_TOL
         report = {"expert_action": e.copy(), "residual": residual.copy(), "applied_action": u.copy(),
                   "null_violation": violation, "projection_broken": broken, "saturated": saturated}
         return u, report
+
+
+def _with_expert(box: spaces.Box, k: int) -> spaces.Box:
+    """``box`` extended by ``k`` expert-action entries in [-1, 1] at its end."""
+    return spaces.Box(np.concatenate([box.low, -np.ones(k, np.float32)]),
+                      np.concatenate([box.high, np.ones(k, np.float32)]), dtype=np.float32)
 
 
 def _core_kwargs(scale, project, levels, saturation, expert_method):
@@ -183,10 +187,7 @@ class ResidualNSB(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         n = self.core.n_robots
         self.action_space = spaces.Box(-1.0, 1.0, (2 * n,), np.float32)
         if self.expert_in_obs:
-            inner = env.observation_space
-            self.observation_space = spaces.Box(
-                np.concatenate([inner.low, -np.ones(2 * n, np.float32)]),
-                np.concatenate([inner.high, np.ones(2 * n, np.float32)]), dtype=np.float32)
+            self.observation_space = _with_expert(env.observation_space, 2 * n)
         self._report = None
 
     def _obs(self, obs):
@@ -239,9 +240,7 @@ class ResidualNSBParallel(BaseParallelWrapper):
         self._obs_spaces = {}
         for a in env.possible_agents:
             inner = env.observation_space(a)
-            self._obs_spaces[a] = inner if not self.expert_in_obs else spaces.Box(
-                np.concatenate([inner.low, -np.ones(2, np.float32)]),
-                np.concatenate([inner.high, np.ones(2, np.float32)]), dtype=np.float32)
+            self._obs_spaces[a] = _with_expert(inner, 2) if self.expert_in_obs else inner
         self._act_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
 
     def observation_space(self, agent):
@@ -270,9 +269,7 @@ class ResidualNSBParallel(BaseParallelWrapper):
         inner = self.env.state_space
         if not self.expert_in_obs:
             return inner
-        k = 2 * self.core.n_robots
-        return spaces.Box(np.concatenate([inner.low, -np.ones(k, np.float32)]),
-                          np.concatenate([inner.high, np.ones(k, np.float32)]), dtype=np.float32)
+        return _with_expert(inner, 2 * self.core.n_robots)
 
     def reset(self, seed=None, options=None):
         """Reset the inner env; observations gain the expert action if ``expert_in_obs``."""
