@@ -35,7 +35,7 @@ class NSBParallelEnv(MissionEnvCore, ParallelEnv):
                              render_fps=round(1.0 / self.config.dt))
         self.possible_agents = [f"robot_{i}" for i in range(self.n_robots)]
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
-        self.agents = []
+        self._set_agents([])
         obs_space = spaces.Box(-np.inf, np.inf, (self.obs_dim,), np.float32)
         act_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
         self._obs_spaces = {a: obs_space for a in self.possible_agents}
@@ -56,11 +56,15 @@ class NSBParallelEnv(MissionEnvCore, ParallelEnv):
         if seed is not None or self._np_random_core is None:
             self._np_random_core, _ = seeding.np_random(seed)
         self.sim.reset(self._np_random_core)
-        self.agents = self._live_agents()
+        self._set_agents(self._live_agents())
         self._obs = self._obs_matrix()
         info = self._info()
-        return self._obs_dict(), {a: dict(info, alive=bool(self.sim.alive[self._index[a]]))
-                                  for a in self.agents}
+        alive = self.sim.alive.tolist()
+        return self._obs_dict(), {a: dict(info, alive=alive[self._index[a]]) for a in self.agents}
+
+    def _set_agents(self, agents):
+        self.agents = agents
+        self._agent_set = frozenset(agents)
 
     def _live_agents(self):
         if self.config.remove_failed:
@@ -70,14 +74,26 @@ class NSBParallelEnv(MissionEnvCore, ParallelEnv):
     def _obs_dict(self):
         return {a: self._obs[self._index[a]].copy() for a in self.agents}
 
-    def step(self, actions):
-        """Apply a dict agent -> action; returns obs, rewards, terminations, truncations, infos."""
-        if not self.agents:
-            raise RuntimeError("step() called with no live agents: call reset() first")
+    def _action_matrix(self, actions) -> np.ndarray:
+        """The (n_robots, 2) float64 reference matrix of an action dict (zeros for missing agents);
+        unknown or inactive agents, wrong shapes and NaN raise ``ValueError``."""
         a = np.zeros((self.n_robots, 2))
+        if not actions:
+            return a
+        index, live = self._index, self._agent_set
+        try:
+            rows = [index[agent] for agent in actions if agent in live]
+            x = np.asarray(list(actions.values()), dtype=np.float64)
+        except Exception:  # reported agent by agent below
+            rows, x = None, None
+        # one vectorised check of the common case; any problem is reported agent by agent
+        if rows is not None and len(rows) == len(actions) and x.shape == (len(rows), 2) \
+                and np.isfinite(x).all():
+            a[rows] = x
+            return a
         for agent, act in actions.items():
-            i = self._index.get(agent)
-            if i is None or agent not in self.agents:
+            i = index.get(agent)
+            if i is None or agent not in live:
                 raise ValueError(f"actions: unknown or inactive agent {agent!r}; live agents: {self.agents}")
             x = np.asarray(act, dtype=np.float64)
             if x.shape != (2,):
@@ -85,27 +101,40 @@ class NSBParallelEnv(MissionEnvCore, ParallelEnv):
             if not np.isfinite(x).all():
                 raise ValueError(f"actions[{agent!r}]: contains NaN or inf")
             a[i] = x
+        return a
+
+    def step(self, actions):
+        """Apply a dict agent -> action; returns obs, rewards, terminations, truncations, infos."""
+        if not self.agents:
+            raise RuntimeError("step() called with no live agents: call reset() first")
+        a = self._action_matrix(actions)
         before = self.agents
         metrics = self.sim.step(a)
         reward = self.scenario.reward(metrics)
         self._obs = self._obs_matrix()
-        truncated = self.sim.truncated
-        live = set(self._live_agents())
+        truncated = bool(self.sim.truncated)
         info = self._info()
-        # agents that (re)joined this step (remove_failed: a robot back in the arena) get entries
-        # too, so the next actions can be computed from obs[agent] for every agent in self.agents
-        joined = [] if truncated else [ag for ag in self.possible_agents
-                                       if ag in live and ag not in before]
-        report = before + joined
-        obs = {ag: self._obs[self._index[ag]].copy() for ag in report}
-        rewards = {ag: reward for ag in report}
-        terms = {ag: ag not in live for ag in report}
-        truncs = {ag: bool(truncated) for ag in report}
-        infos = {ag: dict(info, alive=bool(self.sim.alive[self._index[ag]])) for ag in report}
-        if truncated:
-            self.agents = []
+        alive = self.sim.alive.tolist()
+        index = self._index
+        if self.config.remove_failed:
+            live = set(self._live_agents())
+            # agents that (re)joined this step (a robot back in the arena) get entries too, so
+            # the next actions can be computed from obs[agent] for every agent in self.agents
+            joined = [] if truncated else [ag for ag in self.possible_agents
+                                           if ag in live and ag not in self._agent_set]
+            report = before + joined
+            terms = {ag: ag not in live for ag in report}
         else:
-            self.agents = [ag for ag in self.possible_agents if ag in live]
+            report = before
+            terms = dict.fromkeys(report, False)
+        obs = {ag: self._obs[index[ag]].copy() for ag in report}
+        rewards = dict.fromkeys(report, reward)
+        truncs = dict.fromkeys(report, truncated)
+        infos = {ag: dict(info, alive=alive[index[ag]]) for ag in report}
+        if truncated:
+            self._set_agents([])
+        elif self.config.remove_failed:
+            self._set_agents([ag for ag in self.possible_agents if ag in live])
         if self.render_mode == "human":
             self.render()
         return obs, rewards, terms, truncs, infos

@@ -25,13 +25,21 @@ from collections import deque
 
 import numpy as np
 
-from ...controllers import METHODS, combine, saturate
+from ...controllers import METHODS, combine
 from ...controllers.obstacle import _nearest_robots, closest_obstacles
 from ...controllers.unicycle import point_offset_control, quantize, saturate_unicycle
 from .scenario import Snapshot, StepMetrics
 from .world import World
 
 __all__ = ["MissionSim"]
+
+
+def _saturate_rows(v, max_speed):
+    """:func:`~nsb_gym.controllers.saturate` (per robot) of a float64 (n, 2) array with a scalar
+    ``max_speed``, the same arithmetic without the input checks (hot loop)."""
+    norm = np.sqrt(np.einsum("ij,ij->i", v, v))
+    scale = np.minimum(1.0, np.divide(max_speed, norm, out=np.ones_like(norm), where=norm > max_speed))
+    return v * scale[:, None]
 
 
 class MissionSim:
@@ -127,49 +135,37 @@ class MissionSim:
         if snap.positions.shape[0] == 0:
             return np.zeros((0, 2))
         v = combine(snap.positions, self.scenario.stack(snap), method)
-        return saturate(v, self.cfg.max_speed)
+        return _saturate_rows(np.asarray(v, dtype=np.float64), self.cfg.max_speed)
 
     def expert_actions(self, method: str = "nsb") -> np.ndarray:
         """Expert actions (n_robots, 2) in [-1, 1] (zeros for lost robots)."""
-        a = np.zeros((self.n, 2))
-        a[self.alive] = self.expert_velocities(method) / self.cfg.max_speed
-        return a
+        a = self.expert_velocities(method) / self.cfg.max_speed
+        if a.shape[0] == self.n:  # every robot in the arena
+            return a
+        out = np.zeros((self.n, 2))
+        out[self.alive] = a
+        return out
 
     # ------------------------------------------------------------------ step
     def step(self, actions: np.ndarray) -> StepMetrics:
         """Advance one control period with ``actions`` (n_robots, 2) in [-1, 1] (validated)."""
         cfg, w = self.cfg, self.world
-        u = saturate(np.clip(actions, -1.0, 1.0) * cfg.max_speed, cfg.max_speed)
+        u = _saturate_rows(np.clip(actions, -1.0, 1.0) * cfg.max_speed, cfg.max_speed)
         if cfg.packet_loss > 0:
             lost = self.rng.random(self.n) < cfg.packet_loss
             u[lost] = self.last_u[lost]
         alive = w.alive
         # lost robots ignore their actions: nothing is stored for replay after the return (packet
         # loss, command delay), and a restored robot starts at rest, not with a pre-loss command
-        u[~alive] = 0.0
-        self.cmd_v[~alive], self.cmd_w[~alive], self.cmd_u[~alive] = 0.0, 0.0, 0.0
+        dead = ~alive
+        if dead.any():
+            u[dead] = 0.0
+            self.cmd_v[dead], self.cmd_w[dead], self.cmd_u[dead] = 0.0, 0.0, 0.0
         self.last_u = u
         if cfg.command_delay:
             self.queue.append(u)
             u = self.queue.popleft()
-        head = self.snap.headings  # measured heading, held over the period
-        period = cfg.command_period or cfg.dt
-        dtp = cfg.dt_physics
-        theta = self.true_headings.copy()
-        for k in range(cfg.n_substeps):
-            t = self.time + k * dtp
-            if t + 1e-9 >= self.next_cmd_time:
-                self._latch(u[alive], head)
-                self.next_cmd_time += period
-            if cfg.drive == "holonomic":
-                vel, vel_w = self.cmd_u[alive], np.zeros(theta.shape)
-            else:
-                vel_v, vel_w = self.cmd_v[alive], self.cmd_w[alive]
-                mid = theta + 0.5 * dtp * vel_w
-                vel = np.stack([vel_v * np.cos(mid), vel_v * np.sin(mid)], axis=1)
-            ball_v = self.ball_script(t) if self.ball_script is not None else None
-            w.step(vel, vel_w, ball_v)
-            theta = theta + dtp * vel_w
+        self._drive(u, alive)
         self.time = round(self.time + cfg.dt, 9)
         self.steps += 1
         self.refresh()
@@ -179,6 +175,56 @@ class MissionSim:
         self.collisions_prev = total
         self.metrics = self._metrics(new)
         return self.metrics
+
+    def _drive(self, u, alive):
+        """The ``n_substeps`` physics steps of one period: commands latched on the command
+        schedule, velocities of every sub-step from the drive model, one world run."""
+        cfg = self.cfg
+        head = self.snap.headings  # measured heading, held over the period
+        period = cfg.command_period or cfg.dt
+        dtp = cfg.dt_physics
+        k_sub = cfg.n_substeps
+        times = [self.time + k * dtp for k in range(k_sub)]
+        # sub-steps before ``first`` run the previous command, the others the new one (a second
+        # latch in the same period would store the same command again)
+        first = k_sub
+        for k, t in enumerate(times):
+            if t + 1e-9 >= self.next_cmd_time:
+                if first == k_sub:
+                    old = self._commands(alive)
+                    self._latch(u[alive], head)
+                    first = k
+                self.next_cmd_time += period
+        cur = self._commands(alive)
+        if first == k_sub:
+            old = cur
+        na = int(np.count_nonzero(alive))
+        if cfg.drive == "holonomic":
+            vel = np.empty((k_sub, na, 2))
+            vel[:first], vel[first:] = old[0], cur[0]
+            omega = np.zeros((k_sub, na))
+        else:
+            speed, omega = np.empty((k_sub, na)), np.empty((k_sub, na))
+            speed[:first], speed[first:] = old[0], cur[0]
+            omega[:first], omega[first:] = old[1], cur[1]
+            # heading at each sub-step: theta_{k+1} = theta_k + dtp omega_k (a sequential sum)
+            theta = np.empty((k_sub, na))
+            theta[0] = self.true_headings
+            np.multiply(dtp, omega[:-1], out=theta[1:])
+            np.add.accumulate(theta, axis=0, out=theta)
+            mid = theta + 0.5 * dtp * omega
+            vel = np.empty((k_sub, na, 2))
+            np.multiply(speed, np.cos(mid), out=vel[..., 0])
+            np.multiply(speed, np.sin(mid), out=vel[..., 1])
+        script = self.ball_script
+        ball_v = [script(t) for t in times] if script is not None else None
+        self.world.run(vel, omega, ball_v)
+
+    def _commands(self, alive):
+        """The live robots' current wheel commands: (cmd_u,) (holonomic) or (cmd_v, cmd_w)."""
+        if self.cfg.drive == "holonomic":
+            return (self.cmd_u[alive],)
+        return self.cmd_v[alive], self.cmd_w[alive]
 
     def _latch(self, u_alive, head):
         """A new command reaches the wheels: store (v, omega) (unicycle) or the velocity (holonomic)."""

@@ -9,8 +9,9 @@ damping, can be hit by the robots, and can be driven along a scripted velocity.
 
 Pymunk's defaults are pixel-scale; here ``collision_slop`` is 0.5 mm and gravity is zero (the arena
 is seen from above). Bodies are read and written through :mod:`pymunk.batch` (one C call for all
-bodies), never through a per-body Python loop. Contacts are counted with ``Space.on_collision``
-``begin`` callbacks into per-world counters.
+bodies), never through a per-body Python loop; between the physics sub-steps of a control step
+only the ball's own velocity is read back (the robots' are imposed). Contacts are counted with
+``Space.on_collision`` ``begin`` callbacks into per-world counters.
 """
 
 from __future__ import annotations
@@ -27,6 +28,14 @@ _STATE_FIELDS = (pb.BodyFields.BODY_ID | pb.BodyFields.ANGLE | pb.BodyFields.POS
                  | pb.BodyFields.VELOCITY | pb.BodyFields.ANGULAR_VELOCITY)
 _STATE_LAYOUT = pb.get_body_layout(_STATE_FIELDS)
 _VEL_LAYOUT = pb.get_body_layout(_VEL_FIELDS)
+# record strides and field offsets, looked up once (Layout computes them on every access)
+_STATE_STRIDE = _STATE_LAYOUT.float_stride
+_SA0 = _STATE_LAYOUT[pb.BodyFields.ANGLE][0]
+_SP0 = _STATE_LAYOUT[pb.BodyFields.POSITION][0]
+_SV0 = _STATE_LAYOUT[pb.BodyFields.VELOCITY][0]
+_VEL_STRIDE = _VEL_LAYOUT.float_stride
+_V0 = _VEL_LAYOUT[pb.BodyFields.VELOCITY][0]
+_W0 = _VEL_LAYOUT[pb.BodyFields.ANGULAR_VELOCITY][0]
 
 
 class World:
@@ -144,9 +153,15 @@ class World:
         ids = np.frombuffer(buf.int_buf(), dtype=np.uintp)
         where = {int(b): k for k, b in enumerate(ids)}
         self._n_records = len(ids)
-        self._robot_rows = np.array([where[self.robots[i].id] for i in np.flatnonzero(self.alive)],
-                                    dtype=np.intp)
+        rows = np.array([where[self.robots[i].id] for i in np.flatnonzero(self.alive)], dtype=np.intp)
+        self._robot_rows = rows
+        # a contiguous run of records in robot order is indexed by a slice (cheaper, same rows)
+        if rows.size and np.array_equal(rows, np.arange(rows[0], rows[0] + rows.size)):
+            self._robot_index = slice(int(rows[0]), int(rows[0]) + rows.size)
+        else:
+            self._robot_index = rows
         self._ball_row = where[self.ball.id] if self.ball is not None else -1
+        self._step_recs, self._step_bufs = None, []
         self._dirty = False
 
     def read(self):
@@ -156,35 +171,56 @@ class World:
             self._refresh_order()
         self._buf.clear()
         pb.get_space_bodies(self.space, _STATE_FIELDS, self._buf)
-        rec = np.frombuffer(self._buf.float_buf(), dtype=np.float64).reshape(-1, _STATE_LAYOUT.float_stride)
-        a0 = _STATE_LAYOUT[pb.BodyFields.ANGLE][0]
-        p0 = _STATE_LAYOUT[pb.BodyFields.POSITION][0]
-        v0 = _STATE_LAYOUT[pb.BodyFields.VELOCITY][0]
-        r = rec[self._robot_rows]
-        ball = (rec[self._ball_row, p0:p0 + 2].copy(), rec[self._ball_row, v0:v0 + 2].copy()) \
-            if self._ball_row >= 0 else (None, None)
-        return r[:, p0:p0 + 2].copy(), r[:, a0].copy(), r[:, v0:v0 + 2].copy(), ball
+        rec = np.frombuffer(self._buf.float_buf(), dtype=np.float64).reshape(-1, _STATE_STRIDE)
+        r = rec[self._robot_index]
+        b = self._ball_row
+        ball = (rec[b, _SP0:_SP0 + 2].copy(), rec[b, _SV0:_SV0 + 2].copy()) if b >= 0 else (None, None)
+        return r[:, _SP0:_SP0 + 2].copy(), r[:, _SA0].copy(), r[:, _SV0:_SV0 + 2].copy(), ball
 
     def step(self, velocities, omegas, ball_velocity=None):
         """One physics step with the live robots' velocities (n_alive, 2) m/s and angular rates
         (n_alive,) rad/s imposed; ``ball_velocity`` (2,) m/s overrides the ball's if given."""
+        self.run(np.asarray(velocities, float)[None], np.asarray(omegas, float)[None], [ball_velocity])
+
+    def _buffers(self, k):
+        """(k, records, 3) velocity records and one batch buffer exported on each record block,
+        kept while the set of bodies is unchanged."""
+        recs = self._step_recs
+        if recs is None or recs.shape[0] != k:
+            recs = self._step_recs = np.zeros((k, self._n_records, _VEL_STRIDE))
+            self._step_bufs = []
+            for block in recs:
+                buf = pb.Buffer()
+                buf.set_float_buf(block.reshape(-1))
+                self._step_bufs.append(buf)
+        return recs, self._step_bufs
+
+    def run(self, velocities, omegas, ball_velocities=None):
+        """``k`` physics steps, step ``s`` with the live robots' velocities ``velocities[s]`` (k,
+        n_alive, 2) m/s and angular rates ``omegas[s]`` (k, n_alive) rad/s imposed; the ball keeps
+        its own velocity unless ``ball_velocities[s]`` (a (2,) m/s or None) overrides it.
+
+        Every step writes all bodies' velocities in one :func:`pymunk.batch.set_space_bodies`
+        call; only the ball's current velocity is read back in between."""
         if self._dirty:
             self._refresh_order()
-        self._buf.clear()
-        pb.get_space_bodies(self.space, _VEL_FIELDS, self._buf)
-        rec = np.frombuffer(self._buf.float_buf(), dtype=np.float64).reshape(
-            -1, _VEL_LAYOUT.float_stride).copy()
-        v0 = _VEL_LAYOUT[pb.BodyFields.VELOCITY][0]
-        w0 = _VEL_LAYOUT[pb.BodyFields.ANGULAR_VELOCITY][0]
-        rows = self._robot_rows
-        rec[rows, v0:v0 + 2] = velocities
-        rec[rows, w0] = omegas
-        if ball_velocity is not None and self._ball_row >= 0:
-            rec[self._ball_row, v0:v0 + 2] = ball_velocity
-        out = pb.Buffer()
-        out.set_float_buf(rec.reshape(-1))
-        pb.set_space_bodies(self.space, _VEL_FIELDS, out)
-        self.space.step(self.dt_physics)
+        k = velocities.shape[0]
+        recs, bufs = self._buffers(k)
+        rows = self._robot_index
+        recs[:, rows, _V0:_V0 + 2] = velocities
+        recs[:, rows, _W0] = omegas
+        b, ball, space, dt = self._ball_row, self.ball, self.space, self.dt_physics
+        for s in range(k):
+            if b >= 0:
+                bv = None if ball_velocities is None else ball_velocities[s]
+                row = recs[s, b]
+                if bv is None:
+                    row[_V0], row[_V0 + 1] = ball.velocity
+                else:
+                    row[_V0:_V0 + 2] = bv
+                row[_W0] = ball.angular_velocity
+            pb.set_space_bodies(space, _VEL_FIELDS, bufs[s])
+            space.step(dt)
 
     def push_ball(self, velocity):
         """Give the ball ``velocity`` (2,) m/s (a push by hand)."""
