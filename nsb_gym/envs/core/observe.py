@@ -23,7 +23,7 @@ import numpy as np
 
 from ...controllers.obstacle import segment_closest_points
 
-__all__ = ["obs_size", "build_observations"]
+__all__ = ["obs_size", "build_observations", "pair_sq_distances"]
 
 
 def obs_size(cfg, n_features: int) -> int:
@@ -31,8 +31,11 @@ def obs_size(cfg, n_features: int) -> int:
     return 7 + n_features + 3 * cfg.n_neighbours + 3 * cfg.n_obstacles + (2 if cfg.expert_in_obs else 0)
 
 
-def _k_nearest(p: np.ndarray, q: np.ndarray, k: int, exclude_self: bool):
-    """Indices (n, k) and distances of the k nearest rows of q to each row of p (inf padded)."""
+def _k_nearest(p: np.ndarray, q: np.ndarray, k: int, exclude_self: bool, d2=None):
+    """Indices (n, k) and distances of the k nearest rows of q to each row of p (inf padded).
+
+    ``d2``: the (n, m) squared distances of the dense search, if already at hand (with an inf
+    diagonal when ``exclude_self``)."""
     n, m = p.shape[0], q.shape[0]
     kk = min(k, m - (1 if exclude_self else 0))
     idx = np.zeros((n, k), dtype=np.intp)
@@ -47,14 +50,22 @@ def _k_nearest(p: np.ndarray, q: np.ndarray, k: int, exclude_self: bool):
         if exclude_self:
             d, j = d[:, 1:], j[:, 1:]
     else:
-        diff = p[:, None, :] - q[None, :, :]
-        d2 = np.einsum("ijk,ijk->ij", diff, diff)
-        if exclude_self:
-            np.fill_diagonal(d2, np.inf)
+        if d2 is None:
+            d2 = pair_sq_distances(p, q, exclude_self)
         j = np.argsort(d2, axis=1, kind="stable")[:, :kk]
         d = np.sqrt(np.take_along_axis(d2, j, axis=1))
     idx[:, :kk], dist[:, :kk] = j, d
     return idx, dist
+
+
+def pair_sq_distances(p: np.ndarray, q: np.ndarray, exclude_self: bool) -> np.ndarray:
+    """(n, m) squared distances between the rows of p and q (inf on the diagonal when
+    ``exclude_self``): the arithmetic of the dense nearest-robot search of the controllers."""
+    diff = p[:, None, :] - q[None, :, :]
+    d2 = np.einsum("ijk,ijk->ij", diff, diff)
+    if exclude_self:
+        np.fill_diagonal(d2, np.inf)
+    return d2
 
 
 def _obstacle_points(p, sim):
@@ -68,7 +79,7 @@ def _obstacle_points(p, sim):
         parts.append(np.broadcast_to(sim.ball_position, (p.shape[0], 1, 2)))
     if not parts:
         return np.zeros((p.shape[0], 0, 2))
-    return np.concatenate(parts, axis=1)
+    return parts[0] if len(parts) == 1 else np.concatenate(parts, axis=1)
 
 
 def build_observations(sim, features: np.ndarray, expert: np.ndarray | None) -> np.ndarray:
@@ -78,9 +89,12 @@ def build_observations(sim, features: np.ndarray, expert: np.ndarray | None) -> 
     out = np.zeros((cfg.n_robots, obs_size(cfg, n_feat)), dtype=np.float32)
     alive = snap.alive
     p = snap.positions
-    if p.shape[0] == 0:
+    n = p.shape[0]
+    if n == 0:
         return out
-    rows = np.empty((p.shape[0], out.shape[1]))
+    # every entry is computed in float64 and rounded once to float32, written straight into
+    # ``out`` when every robot is in the arena
+    rows = out if n == cfg.n_robots else np.empty((n, out.shape[1]))
     rows[:, 0:2] = p
     rows[:, 2] = np.cos(snap.headings)
     rows[:, 3] = np.sin(snap.headings)
@@ -91,25 +105,33 @@ def build_observations(sim, features: np.ndarray, expert: np.ndarray | None) -> 
     c += n_feat
     K, M = cfg.n_neighbours, cfg.n_obstacles
     if K:
-        j, d = _k_nearest(p, p, K, exclude_self=True)
+        j, d = _k_nearest(p, p, K, exclude_self=True, d2=sim.pair_sq_distances(p) if n <= 96 else None)
+        blk = rows[:, c:c + 3 * K].reshape(n, K, 3)
         present = np.isfinite(d)
-        rel = np.where(present[..., None], p[j] - p[:, None, :], 0.0)
-        blk = np.concatenate([rel, present[..., None].astype(float)], axis=2)
-        rows[:, c:c + 3 * K] = blk.reshape(p.shape[0], -1)
+        if present.all():
+            np.subtract(p[j], p[:, None, :], out=blk[..., :2])
+            blk[..., 2] = 1.0
+        else:
+            blk[..., :2] = np.where(present[..., None], p[j] - p[:, None, :], 0.0)
+            blk[..., 2] = present
         c += 3 * K
     if M:
         cand = _obstacle_points(p, sim)
-        blk = np.zeros((p.shape[0], M, 3))
+        blk = rows[:, c:c + 3 * M].reshape(n, M, 3)
+        blk[...] = 0.0
         if cand.shape[1]:
             rel = cand - p[:, None, :]
-            d2 = np.einsum("ijk,ijk->ij", rel, rel)
             mm = min(M, cand.shape[1])
-            j = np.argsort(d2, axis=1, kind="stable")[:, :mm]
-            blk[:, :mm, :2] = np.take_along_axis(rel, j[..., None], axis=1)
+            if cand.shape[1] == 1:
+                blk[:, 0, :2] = rel[:, 0]
+            else:
+                d2 = np.einsum("ijk,ijk->ij", rel, rel)
+                j = np.argsort(d2, axis=1, kind="stable")[:, :mm]
+                blk[:, :mm, :2] = np.take_along_axis(rel, j[..., None], axis=1)
             blk[:, :mm, 2] = 1.0
-        rows[:, c:c + 3 * M] = blk.reshape(p.shape[0], -1)
         c += 3 * M
     if expert is not None:
         rows[:, c:c + 2] = expert[alive]
-    out[alive] = rows
+    if rows is not out:
+        out[alive] = rows
     return out

@@ -26,8 +26,10 @@ from collections import deque
 import numpy as np
 
 from ...controllers import METHODS, combine
+from ...controllers.obstacle import _DENSE_ROBOTS_MAX as _DENSE_MAX
 from ...controllers.obstacle import _nearest_robots, closest_obstacles
 from ...controllers.unicycle import point_offset_control, quantize, saturate_unicycle
+from .observe import pair_sq_distances
 from .scenario import Snapshot, StepMetrics
 from .world import World
 
@@ -53,6 +55,7 @@ class MissionSim:
         self.rng = np.random.default_rng()
         self.time = 0.0
         self.steps = 0
+        self._pair_p = self._pair_d2 = None
 
     # ------------------------------------------------------------------ reset
     def reset(self, rng: np.random.Generator):
@@ -124,6 +127,13 @@ class MissionSim:
     def alive(self) -> np.ndarray:
         """(n_robots,) bool: robots currently in the arena."""
         return self.world.alive
+
+    def pair_sq_distances(self, p: np.ndarray) -> np.ndarray:
+        """Squared robot-robot distances (n, n) of positions ``p`` (inf diagonal), computed once
+        per positions array (the snapshot's, shared by the metrics and the observations)."""
+        if p is not self._pair_p:
+            self._pair_p, self._pair_d2 = p, pair_sq_distances(p, p, True)
+        return self._pair_d2
 
     # ------------------------------------------------------------------ expert
     def expert_velocities(self, method: str = "nsb") -> np.ndarray:
@@ -247,7 +257,10 @@ class MissionSim:
         best = np.inf
         if p.shape[0] == 0:
             return best
-        if p.shape[0] > 1:
+        if 1 < p.shape[0] <= _DENSE_MAX:
+            # the smallest entry of the pairwise table the observations share (sqrt is monotone)
+            best = min(best, float(np.sqrt(self.pair_sq_distances(p).min())) - 2 * r)
+        elif p.shape[0] > 1:
             d, _ = _nearest_robots(p, np.inf)
             best = min(best, float(d.min()) - 2 * r)
         if self.points.shape[0]:

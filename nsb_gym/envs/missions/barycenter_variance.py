@@ -112,6 +112,9 @@ class BarycenterVarianceScenario(Scenario):
                 (self.variance, self.sigma_v(snap.time))]
 
     def _e(self, snap):
+        return self.per_snapshot(snap, self._errors_of)
+
+    def _errors_of(self, snap):
         p = snap.positions
         return self.sigma_b - self.barycenter.value(p), self.sigma_v(snap.time) - self.variance.value(p)
 

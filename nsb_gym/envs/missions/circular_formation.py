@@ -84,6 +84,8 @@ class CircularFormationScenario(Scenario):
         self.formation = RigidFormation(gain=cfg.gain_formation)
         self.sigma_b = np.asarray(cfg.barycenter, float)
         self.slots = polygon_offsets(cfg.n_robots, cfg.radius)
+        self._ball_seen = None  # the ball position the obstacle task holds
+        self._assignments = {}  # swap count -> slot offsets
 
     def build(self, sim, rng):
         cfg = self.cfg
@@ -100,14 +102,17 @@ class CircularFormationScenario(Scenario):
         return p, rng.uniform(-np.pi, np.pi, cfg.n_robots)
 
     def assignment(self) -> np.ndarray:
-        """Current slot offsets (n, 2) of every robot (rolled by n // 2 per swap)."""
-        return np.roll(self.slots, self.swaps * (self.cfg.n_robots // 2), axis=0)
+        """Current slot offsets (n, 2) of every robot (rolled by n // 2 per swap; read-only)."""
+        a = self._assignments.get(self.swaps)
+        if a is None:
+            a = self._assignments[self.swaps] = np.roll(self.slots, self.swaps * (self.cfg.n_robots // 2), axis=0)
+            a.setflags(write=False)
+        return a
 
     def events(self, sim):
         if self.swaps >= self.cfg.n_swaps:
             return
-        p = sim.snap.positions
-        ef = self.assignment() - (p - p.mean(0))
+        ef = self._e(sim.snap)[1]
         if np.linalg.norm(ef) < self.cfg.swap_threshold:
             self.swaps += 1
             self.swap_times.append(sim.time)
@@ -115,7 +120,9 @@ class CircularFormationScenario(Scenario):
                 self._ball_t0 = sim.time
 
     def _update_obstacles(self, snap):
-        self.obstacle.set_obstacles(points=snap.ball[None])
+        if snap.ball is not self._ball_seen:
+            self.obstacle.set_obstacles(points=snap.ball[None])
+            self._ball_seen = snap.ball
 
     def stack(self, snap):
         self._update_obstacles(snap)
@@ -123,6 +130,9 @@ class CircularFormationScenario(Scenario):
                 (self.formation, self.assignment().reshape(-1))]
 
     def _e(self, snap):
+        return self.per_snapshot(snap, self._errors_of, self.swaps)
+
+    def _errors_of(self, snap):
         p = snap.positions
         return self.sigma_b - p.mean(0), self.assignment() - (p - p.mean(0))
 

@@ -76,6 +76,14 @@ class EscortConfig(GroundConfig):
     success_side: float = 0.05  # m
 
 
+def _polygon(p, c):
+    """Order of the robots by angle around ``c`` and, in that order, each robot's side to the
+    previous one (n,) m."""
+    order = np.argsort(np.arctan2(*(p - c).T[::-1]))
+    q = p[order]
+    return order, np.hypot(*(q - np.roll(q, 1, axis=0)).T)
+
+
 class EscortScenario(Scenario):
     """Mission 4 hooks."""
 
@@ -98,6 +106,7 @@ class EscortScenario(Scenario):
         self.barycenter = Barycenter(gain=cfg.gain_barycenter)
         self.circle = Circle(cfg.target_start, gain=cfg.gain_circle)
         self.perimeter = Perimeter(cfg.target_start, gain=cfg.gain_perimeter)
+        self._ball_seen = None  # the target position the tasks hold
 
     def build(self, sim, rng):
         cfg = self.cfg
@@ -133,9 +142,11 @@ class EscortScenario(Scenario):
 
     def _update(self, snap):
         c = snap.ball
-        self.circle.center = c
-        self.perimeter.target = c
-        self.obstacle.set_obstacles(points=c[None])
+        if c is not self._ball_seen:
+            self.circle.center = c
+            self.perimeter.target = c
+            self.obstacle.set_obstacles(points=c[None])
+            self._ball_seen = c
         return c
 
     def stack(self, snap):
@@ -147,6 +158,9 @@ class EscortScenario(Scenario):
                 (self.perimeter, Perimeter.sigma_d_for_window(self.cfg.window, n))]
 
     def _e(self, snap):
+        return self.per_snapshot(snap, self._errors_of)
+
+    def _errors_of(self, snap):
         c = self._update(snap)
         p = snap.positions
         n = p.shape[0]
@@ -156,12 +170,18 @@ class EscortScenario(Scenario):
 
     def side_lengths(self, p, c) -> np.ndarray:
         """Polygon side lengths (n,) m with the robots ordered by angle around ``c``."""
-        q = p[np.argsort(np.arctan2(*(p - c).T[::-1]))]
-        return np.hypot(*(q - np.roll(q, 1, axis=0)).T)
+        return _polygon(p, c)[1]
+
+    def _sides(self, snap):
+        """:func:`_polygon` around the target (once per snapshot)."""
+        return self.per_snapshot(snap, self._sides_of)
+
+    def _sides_of(self, snap):
+        return _polygon(snap.positions, snap.ball)
 
     def errors(self, snap):
         eb, ec, ep = self._e(snap)
-        sides = self.side_lengths(snap.positions, snap.ball)
+        sides = self._sides(snap)[1]
         return {"obstacle": obstacle_violation(self.obstacle, snap.positions),
                 "barycenter": float(np.linalg.norm(eb)), "circle": float(np.abs(ec).max()),
                 "perimeter": float(abs(ep)), "sides": float(np.abs(sides - self.cfg.window).max())}
@@ -169,10 +189,7 @@ class EscortScenario(Scenario):
     def agent_features(self, snap):
         eb, ec, ep = self._e(snap)
         n = ec.shape[0]
-        p, c = snap.positions, snap.ball
-        order = np.argsort(np.arctan2(*(p - c).T[::-1]))
-        q = p[order]
-        prev = np.hypot(*(q - np.roll(q, 1, axis=0)).T)  # side to the previous robot around c
+        order, prev = self._sides(snap)
         side_prev, side_next = np.empty(n), np.empty(n)
         side_prev[order] = prev
         side_next[order] = np.roll(prev, -1)

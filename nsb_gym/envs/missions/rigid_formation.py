@@ -100,6 +100,7 @@ class RigidFormationScenario(Scenario):
         self.formation = RigidFormation(gain=cfg.gain_formation)
         self.sigma_b = np.asarray(cfg.barycenter, float)
         self.line = line_offsets(cfg.n_robots, cfg.spacing, cfg.line_angle)
+        self._ball_seen = None  # the ball position the obstacle task holds
 
     def build(self, sim, rng):
         cfg = self.cfg
@@ -123,8 +124,9 @@ class RigidFormationScenario(Scenario):
         return off[alive]
 
     def _update_obstacles(self, snap):
-        if snap.ball is not None:
+        if snap.ball is not None and snap.ball is not self._ball_seen:
             self.obstacle.set_obstacles(points=snap.ball[None], segments=self.obstacle._segments)
+            self._ball_seen = snap.ball
 
     def stack(self, snap):
         self._update_obstacles(snap)
@@ -132,6 +134,9 @@ class RigidFormationScenario(Scenario):
                 (self.formation, self.offsets(snap.time, snap.alive).reshape(-1))]
 
     def _e(self, snap):
+        return self.per_snapshot(snap, self._errors_of)
+
+    def _errors_of(self, snap):
         p = snap.positions
         ef = self.offsets(snap.time, snap.alive) - (p - p.mean(0))
         return self.sigma_b - p.mean(0), ef
