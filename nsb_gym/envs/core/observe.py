@@ -32,16 +32,15 @@ def obs_size(cfg, n_features: int) -> int:
 
 
 def _k_nearest(p: np.ndarray, q: np.ndarray, k: int, exclude_self: bool, d2=None):
-    """Indices (n, k) and distances of the k nearest rows of q to each row of p (inf padded).
+    """Indices (n, k') of the k' = min(k, available) nearest rows of q to each row of p, nearest
+    first, and whether each was found (a finite distance).
 
-    ``d2``: the (n, m) squared distances of the dense search, if already at hand (with an inf
-    diagonal when ``exclude_self``)."""
+    ``d2``: the (n, m) squared distances of the dense search (inf diagonal when
+    ``exclude_self``), computed here if None; above 96 rows of q a k-d tree is used instead."""
     n, m = p.shape[0], q.shape[0]
-    kk = min(k, m - (1 if exclude_self else 0))
-    idx = np.zeros((n, k), dtype=np.intp)
-    dist = np.full((n, k), np.inf)
-    if kk <= 0:
-        return idx, dist
+    kk = max(0, min(k, m - (1 if exclude_self else 0)))
+    if kk == 0:
+        return np.zeros((n, 0), dtype=np.intp), np.zeros((n, 0), dtype=bool)
     if m > 96:
         from scipy.spatial import cKDTree
 
@@ -49,13 +48,11 @@ def _k_nearest(p: np.ndarray, q: np.ndarray, k: int, exclude_self: bool, d2=None
         d, j = d.reshape(n, -1), j.reshape(n, -1)
         if exclude_self:
             d, j = d[:, 1:], j[:, 1:]
-    else:
-        if d2 is None:
-            d2 = pair_sq_distances(p, q, exclude_self)
-        j = np.argsort(d2, axis=1, kind="stable")[:, :kk]
-        d = np.sqrt(np.take_along_axis(d2, j, axis=1))
-    idx[:, :kk], dist[:, :kk] = j, d
-    return idx, dist
+        return j, np.isfinite(d)
+    if d2 is None:
+        d2 = pair_sq_distances(p, q, exclude_self)
+    j = np.argsort(d2, axis=1, kind="stable")[:, :kk]
+    return j, np.isfinite(np.take_along_axis(d2, j, axis=1))
 
 
 def pair_sq_distances(p: np.ndarray, q: np.ndarray, exclude_self: bool) -> np.ndarray:
@@ -68,15 +65,16 @@ def pair_sq_distances(p: np.ndarray, q: np.ndarray, exclude_self: bool) -> np.nd
     return d2
 
 
-def _obstacle_points(p, sim):
-    """Candidate obstacle points per robot: (n, c, 2) closest points of every obstacle."""
+def _obstacle_offsets(p, sim):
+    """Closest point of every obstacle relative to each robot: (n, c, 2), points, segments, ball."""
+    q = p[:, None, :]
     parts = []
     if sim.points.shape[0]:
-        parts.append(np.broadcast_to(sim.points[None], (p.shape[0],) + sim.points.shape))
+        parts.append(sim.points[None] - q)
     if sim.segments.shape[0]:
-        parts.append(segment_closest_points(p, sim.segments))
+        parts.append(segment_closest_points(p, sim.segments) - q)
     if sim.ball_position is not None:
-        parts.append(np.broadcast_to(sim.ball_position, (p.shape[0], 1, 2)))
+        parts.append(sim.ball_position - q)
     if not parts:
         return np.zeros((p.shape[0], 0, 2))
     return parts[0] if len(parts) == 1 else np.concatenate(parts, axis=1)
@@ -105,24 +103,25 @@ def build_observations(sim, features: np.ndarray, expert: np.ndarray | None) -> 
     c += n_feat
     K, M = cfg.n_neighbours, cfg.n_obstacles
     if K:
-        j, d = _k_nearest(p, p, K, exclude_self=True, d2=sim.pair_sq_distances(p) if n <= 96 else None)
+        j, present = _k_nearest(p, p, K, exclude_self=True,
+                                d2=sim.pair_sq_distances(p) if n <= 96 else None)
         blk = rows[:, c:c + 3 * K].reshape(n, K, 3)
-        present = np.isfinite(d)
+        kk = j.shape[1]
+        blk[:, kk:] = 0.0  # fewer robots than K: absent entries
         if present.all():
-            np.subtract(p[j], p[:, None, :], out=blk[..., :2])
-            blk[..., 2] = 1.0
+            np.subtract(p[j], p[:, None, :], out=blk[:, :kk, :2])
+            blk[:, :kk, 2] = 1.0
         else:
-            blk[..., :2] = np.where(present[..., None], p[j] - p[:, None, :], 0.0)
-            blk[..., 2] = present
+            blk[:, :kk, :2] = np.where(present[..., None], p[j] - p[:, None, :], 0.0)
+            blk[:, :kk, 2] = present
         c += 3 * K
     if M:
-        cand = _obstacle_points(p, sim)
+        rel = _obstacle_offsets(p, sim)
         blk = rows[:, c:c + 3 * M].reshape(n, M, 3)
         blk[...] = 0.0
-        if cand.shape[1]:
-            rel = cand - p[:, None, :]
-            mm = min(M, cand.shape[1])
-            if cand.shape[1] == 1:
+        if rel.shape[1]:
+            mm = min(M, rel.shape[1])
+            if rel.shape[1] == 1:
                 blk[:, 0, :2] = rel[:, 0]
             else:
                 d2 = np.einsum("ijk,ijk->ij", rel, rel)

@@ -38,9 +38,13 @@ __all__ = ["MissionSim"]
 
 def _saturate_rows(v, max_speed):
     """:func:`~nsb_gym.controllers.saturate` (per robot) of a float64 (n, 2) array with a scalar
-    ``max_speed``, the same arithmetic without the input checks (hot loop)."""
+    ``max_speed``, the same arithmetic without the input checks (hot loop); rows within the
+    limit are scaled by exactly 1, so when no row exceeds it ``v`` is returned as it is."""
     norm = np.sqrt(np.einsum("ij,ij->i", v, v))
-    scale = np.minimum(1.0, np.divide(max_speed, norm, out=np.ones_like(norm), where=norm > max_speed))
+    over = norm > max_speed
+    if not over.any():
+        return v
+    scale = np.minimum(1.0, np.divide(max_speed, norm, out=np.ones_like(norm), where=over))
     return v * scale[:, None]
 
 
@@ -160,7 +164,8 @@ class MissionSim:
     def step(self, actions: np.ndarray) -> StepMetrics:
         """Advance one control period with ``actions`` (n_robots, 2) in [-1, 1] (validated)."""
         cfg, w = self.cfg, self.world
-        u = _saturate_rows(np.clip(actions, -1.0, 1.0) * cfg.max_speed, cfg.max_speed)
+        # np.clip's bounds, without its dispatch (actions are finite)
+        u = _saturate_rows(np.minimum(np.maximum(actions, -1.0), 1.0) * cfg.max_speed, cfg.max_speed)
         if cfg.packet_loss > 0:
             lost = self.rng.random(self.n) < cfg.packet_loss
             u[lost] = self.last_u[lost]

@@ -36,7 +36,7 @@ import numpy as np
 
 from ...controllers import AxisVariance, Barycenter, ObstacleAvoidance
 from ..core.config import GroundConfig
-from ..core.geometry import obstacle_violation, sample_positions
+from ..core.geometry import norm, obstacle_violation, sample_positions
 from ..core.scenario import Scenario
 
 __all__ = ["BarycenterVarianceConfig", "BarycenterVarianceScenario"]
@@ -121,7 +121,7 @@ class BarycenterVarianceScenario(Scenario):
     def errors(self, snap):
         eb, ev = self._e(snap)
         return {"obstacle": obstacle_violation(self.obstacle, snap.positions),
-                "barycenter": float(np.linalg.norm(eb)), "variance": float(np.linalg.norm(ev))}
+                "barycenter": norm(eb), "variance": norm(ev)}
 
     def agent_features(self, snap):
         eb, ev = self._e(snap)

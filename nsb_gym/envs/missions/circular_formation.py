@@ -35,7 +35,7 @@ import numpy as np
 
 from ...controllers import Barycenter, ObstacleAvoidance, RigidFormation
 from ..core.config import GroundConfig
-from ..core.geometry import line_offsets, obstacle_violation, polygon_offsets
+from ..core.geometry import line_offsets, norm, obstacle_violation, polygon_offsets
 from ..core.scenario import Scenario
 
 __all__ = ["CircularFormationConfig", "CircularFormationScenario"]
@@ -113,7 +113,7 @@ class CircularFormationScenario(Scenario):
         if self.swaps >= self.cfg.n_swaps:
             return
         ef = self._e(sim.snap)[1]
-        if np.linalg.norm(ef) < self.cfg.swap_threshold:
+        if norm(ef) < self.cfg.swap_threshold:
             self.swaps += 1
             self.swap_times.append(sim.time)
             if self.swaps == self.cfg.n_swaps:
@@ -134,19 +134,22 @@ class CircularFormationScenario(Scenario):
 
     def _errors_of(self, snap):
         p = snap.positions
-        return self.sigma_b - p.mean(0), self.assignment() - (p - p.mean(0))
+        mean = p.mean(0)
+        return self.sigma_b - mean, self.assignment() - (p - mean)
 
     def errors(self, snap):
         self._update_obstacles(snap)
         eb, ef = self._e(snap)
         return {"obstacle": obstacle_violation(self.obstacle, snap.positions),
-                "barycenter": float(np.linalg.norm(eb)), "formation": float(np.linalg.norm(ef)),
+                "barycenter": norm(eb), "formation": norm(ef),
                 "swaps_left": float(self.cfg.n_swaps - self.swaps)}
 
     def agent_features(self, snap):
         eb, ef = self._e(snap)
         n = ef.shape[0]
-        return np.concatenate([np.broadcast_to(eb, (n, 2)), ef, np.full((n, 1), self.swaps)], axis=1)
+        out = np.empty((n, 5))
+        out[:, 0:2], out[:, 2:4], out[:, 4] = eb, ef, self.swaps
+        return out
 
     def reward(self, m):
         r = super().reward(m)

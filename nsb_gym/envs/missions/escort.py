@@ -41,7 +41,7 @@ import numpy as np
 
 from ...controllers import Barycenter, Circle, ObstacleAvoidance, Perimeter
 from ..core.config import GroundConfig
-from ..core.geometry import obstacle_violation, sample_positions
+from ..core.geometry import norm, obstacle_violation, roll_rows, sample_positions
 from ..core.scenario import Scenario
 
 __all__ = ["EscortConfig", "EscortScenario", "escort_radius"]
@@ -81,7 +81,7 @@ def _polygon(p, c):
     previous one (n,) m."""
     order = np.argsort(np.arctan2(*(p - c).T[::-1]))
     q = p[order]
-    return order, np.hypot(*(q - np.roll(q, 1, axis=0)).T)
+    return order, np.hypot(*(q - roll_rows(q, 1)).T)
 
 
 class EscortScenario(Scenario):
@@ -183,19 +183,19 @@ class EscortScenario(Scenario):
         eb, ec, ep = self._e(snap)
         sides = self._sides(snap)[1]
         return {"obstacle": obstacle_violation(self.obstacle, snap.positions),
-                "barycenter": float(np.linalg.norm(eb)), "circle": float(np.abs(ec).max()),
+                "barycenter": norm(eb), "circle": float(np.abs(ec).max()),
                 "perimeter": float(abs(ep)), "sides": float(np.abs(sides - self.cfg.window).max())}
 
     def agent_features(self, snap):
         eb, ec, ep = self._e(snap)
         n = ec.shape[0]
         order, prev = self._sides(snap)
-        side_prev, side_next = np.empty(n), np.empty(n)
-        side_prev[order] = prev
-        side_next[order] = np.roll(prev, -1)
-        l = self.cfg.window
-        return np.concatenate([np.broadcast_to(eb, (n, 2)), ec[:, None], np.full((n, 1), ep),
-                               (side_prev - l)[:, None], (side_next - l)[:, None]], axis=1)
+        window = self.cfg.window
+        out = np.empty((n, 6))
+        out[:, 0:2], out[:, 2], out[:, 3] = eb, ec, ep
+        out[order, 4] = prev - window
+        out[order, 5] = roll_rows(prev, -1) - window
+        return out
 
     def success(self, m):
         return m.errors["circle"] < self.cfg.success_radius and m.errors["sides"] < self.cfg.success_side

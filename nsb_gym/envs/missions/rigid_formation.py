@@ -38,7 +38,7 @@ import numpy as np
 
 from ...controllers import Barycenter, ObstacleAvoidance, RigidFormation
 from ..core.config import GroundConfig
-from ..core.geometry import line_offsets, obstacle_violation, sample_positions
+from ..core.geometry import line_offsets, norm, obstacle_violation, sample_positions
 from ..core.scenario import Scenario
 
 __all__ = ["RigidFormationConfig", "RigidFormationScenario"]
@@ -138,18 +138,20 @@ class RigidFormationScenario(Scenario):
 
     def _errors_of(self, snap):
         p = snap.positions
-        ef = self.offsets(snap.time, snap.alive) - (p - p.mean(0))
-        return self.sigma_b - p.mean(0), ef
+        mean = p.mean(0)
+        return self.sigma_b - mean, self.offsets(snap.time, snap.alive) - (p - mean)
 
     def errors(self, snap):
         self._update_obstacles(snap)
         eb, ef = self._e(snap)
         return {"obstacle": obstacle_violation(self.obstacle, snap.positions),
-                "barycenter": float(np.linalg.norm(eb)), "formation": float(np.linalg.norm(ef))}
+                "barycenter": norm(eb), "formation": norm(ef)}
 
     def agent_features(self, snap):
         eb, ef = self._e(snap)
-        return np.concatenate([np.broadcast_to(eb, ef.shape), ef], axis=1)
+        out = np.empty((ef.shape[0], 4))
+        out[:, 0:2], out[:, 2:4] = eb, ef
+        return out
 
     def success(self, m):
         return m.errors["barycenter"] < self.cfg.success_barycenter and \
