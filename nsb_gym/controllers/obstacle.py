@@ -25,10 +25,15 @@ Search. The task only needs obstacles within the activation ranges, so from ``_G
 the closest obstacles are found on a cell grid in O(n) (:func:`_closest_grid`: robots sorted by
 cell, candidates read from a few contiguous runs, exact distances only for those), with the same
 arithmetic as the dense search and hence the same result; robot-robot ties go to the lower index.
-Smaller teams, unbounded ranges and degenerate layouts use the dense / k-d tree search.
+Smaller teams, unbounded ranges and degenerate layouts use the dense / k-d tree search, and the
+smallest problems (the missions' few robots and obstacles) a loop over Python floats
+(:func:`_closest_scalar`, again the same arithmetic), which is several times cheaper than NumPy
+calls on arrays of a few elements.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -175,25 +180,27 @@ def _ragged(lo, cnt):
     return np.arange(total) + np.repeat(lo - first, cnt), first, total
 
 
-def _nearest_in_runs(i, xs, ys, zp, op, first, width):
+def _nearest_in_runs(i, xs, ys, xp, yp, op, first, width):
     """Nearest other robot of the robots at sorted positions ``i`` (coordinates ``xs``, ``ys``)
     among their three runs of the sorted robots, read as a padded (3 width, m) table: run 0
-    (column cx - 1) backwards from its last entry ``first[0]``, runs 1 (the robot's own column) and
-    2 (cx + 1) forwards from ``first[1]``, ``first[2]``. Entries past a run are other real robots,
-    which cannot change the nearest robot within range, or the far-away sentinels at the end of
-    ``zp`` (also reached by negative indices); the robot itself only appears in its own run.
-    Returns the squared distance (the dense search's arithmetic) and the lowest original index
-    (``op``) among exact ties."""
+    (column cx - 1) backwards from its last entry ``first[0]``, runs 1 (the robot's own column,
+    stepping over the robot itself) and 2 (cx + 1) forwards from ``first[1]``, ``first[2]``.
+    Entries past a run are other real robots, which cannot change the nearest robot within range,
+    or the far-away sentinels at the end of ``xp``, ``yp`` (also reached by negative indices); the
+    robot itself only appears in its own run. Returns the squared distance (the dense search's
+    arithmetic) and the lowest original index (``op``) among exact ties."""
     m = xs.shape[0]
-    jj = (first + (np.arange(width)[:, None, None] * _RUN_STEP)).reshape(3 * width, m)
-    zj = zp[jj]
-    d2 = xs - zj.real
+    jj = first + (np.arange(width)[:, None, None] * _RUN_STEP)  # (width, 3, m)
+    own = jj[:, 1]
+    own += own >= i  # from the robot itself on, read one entry further
+    jj = jj.reshape(3 * width, m)
+    d2 = xp[jj]
+    d2 -= xs
     d2 *= d2
-    dy = ys - zj.imag
+    dy = yp[jj]
+    dy -= ys
     dy *= dy
     d2 += dy
-    # the robot itself: entry i - first[1] of run 1 (row 3 k + 1)
-    d2.reshape(-1)[(3 * np.minimum(i - first[1], width - 1) + 1) * m + np.arange(m)] = np.inf
     mn = d2.min(axis=0)
     jr = np.where(d2 == mn, op[jj], op.shape[0]).min(axis=0)
     return mn, jr
@@ -225,7 +232,7 @@ def _closest_grid(p, st, avoid_robots, robot_range, static_range):
     np.floor(cxy, out=cxy)
     (cx_lo, cy_lo), (cx_hi, cy_hi) = cxy.min(axis=1).tolist(), cxy.max(axis=1).tolist()
     big = max(-cx_lo, cx_hi + 1.0) * w + max(-cy_lo, cy_hi + 1.0) * h
-    if 64.0 * np.spacing(big) > _GRID_SLACK * h:
+    if 64.0 * math.ulp(big) > _GRID_SLACK * h:
         return None
     c0, r0 = cx_lo - 1.0, cy_lo - q
     nx, ny = int(cx_hi - c0) + 2, int(cy_hi - r0) + q + 1
@@ -237,15 +244,18 @@ def _closest_grid(p, st, avoid_robots, robot_range, static_range):
     ids -= c0 * ny + r0
     ids = ids.astype(np.intp)  # cell index, column-major
     order = np.argsort(ids.astype(np.uint16) if cells < 65536 else ids, kind="stable")
-    start = np.empty(cells + 1, dtype=np.intp)  # first sorted robot of each cell
-    start[0] = 0
-    np.cumsum(np.bincount(ids, minlength=cells), out=start[1:])
+    sid = ids[order]
+    # first sorted robot of each cell c, i.e. the number of robots in cells < c: sorted robot s
+    # is the first of the cells sid[s - 1] + 1 .. sid[s] (a repeat is cheaper than a cumsum)
+    bounds = np.empty(n + 2, dtype=np.intp)
+    bounds[0], bounds[1:-1], bounds[-1] = -1, sid, cells
+    start = np.repeat(np.arange(n + 1), bounds[1:] - bounds[:-1])
     zs = z[order]
 
     # ---- robots: nearest other robot within robot_range
     if robots:
         off = np.array([-ny - q, -ny + q + 1, -q, q + 1, ny - q, ny + q + 1])
-        g = start[ids[order] + off[:, None]]  # (6, n): runs of columns cx - 1, cx, cx + 1
+        g = start[sid + off[:, None]]  # (6, n): runs of columns cx - 1, cx, cx + 1
         run = g[1::2] - g[0::2]
         longest = run.max(axis=0)
         # pad to a width that covers all but a few robots; those get a table of their own
@@ -258,20 +268,23 @@ def _closest_grid(p, st, avoid_robots, robot_range, static_range):
         wide = np.flatnonzero(longest > narrow) if narrow < width else None
         if 3 * narrow * n + (0 if wide is None else 3 * width * wide.size) > _GRID_BUDGET * n:
             return None
-        zp = np.empty(n + width, dtype=np.complex128)
-        zp[:n], zp[n:] = zs, complex(np.inf, np.inf)
+        xp, yp = np.empty(n + width), np.empty(n + width)  # sorted coordinates, then sentinels
+        xp[:n], xp[n:], yp[:n], yp[n:] = zs.real, np.inf, zs.imag, np.inf
+        xs, ys = xp[:n], yp[:n]
         op = np.empty(n + width, dtype=np.intp)
         op[:n], op[n:] = order, n
         first = g[[1, 2, 4]]  # last entry of run 0, first entries of runs 1 and 2
         first[0] -= 1
-        xs, ys = zs.real.copy(), zs.imag.copy()
-        mn, jr = np.empty(n), np.empty(n, dtype=np.intp)
-        for a in range(0, n, _GRID_CHUNK):  # blocks keep the temporaries small (no page faults)
-            b = min(a + _GRID_CHUNK, n)
-            mn[a:b], jr[a:b] = _nearest_in_runs(np.arange(a, b), xs[a:b], ys[a:b], zp, op,
-                                                first[:, a:b], narrow)
+        if n <= _GRID_CHUNK:
+            mn, jr = _nearest_in_runs(np.arange(n), xs, ys, xp, yp, op, first, narrow)
+        else:
+            mn, jr = np.empty(n), np.empty(n, dtype=np.intp)
+            for a in range(0, n, _GRID_CHUNK):  # blocks keep the temporaries small
+                b = min(a + _GRID_CHUNK, n)
+                mn[a:b], jr[a:b] = _nearest_in_runs(np.arange(a, b), xs[a:b], ys[a:b], xp, yp,
+                                                    op, first[:, a:b], narrow)
         if wide is not None:
-            mn[wide], jr[wide] = _nearest_in_runs(wide, xs[wide], ys[wide], zp, op,
+            mn[wide], jr[wide] = _nearest_in_runs(wide, xs[wide], ys[wide], xp, yp, op,
                                                   first[:, wide], width)
         dr = np.sqrt(mn)
 
@@ -339,12 +352,76 @@ def _closest_grid(p, st, avoid_robots, robot_range, static_range):
     return ClosestObstacles(dist, _as_rows(point), kind, index)
 
 
+_SCALAR_MAX_ROBOTS = 8  # up to this many robots ...
+_SCALAR_MAX_PAIRS = 320  # ... and n (n + points + 2 segments) pairs, _closest_scalar is cheapest
+
+
+def _closest_scalar(p, pts, seg, avoid_robots, robot_range, static_range) -> ClosestObstacles:
+    """:func:`_closest` for a few robots and obstacles, on Python floats: per robot the nearest
+    point and the nearest segment point by squared distance (first index on ties), the segment only
+    if strictly nearer, both dropped beyond ``static_range``; then the nearest other robot, taken
+    within ``robot_range`` if strictly nearer than the static one. The dense search's operations
+    in the same order, so the same floats."""
+    xy = p.tolist()
+    points = pts.tolist()
+    segs = []
+    for (ax, ay), (bx, by) in seg.tolist():
+        abx, aby = bx - ax, by - ay
+        segs.append((ax, ay, abx, aby, abx * abx + aby * aby))
+    robots = avoid_robots and len(xy) > 1
+    n = len(xy)
+    dist, point, kind, index = [math.inf] * n, list(xy), [KIND_NONE] * n, [-1] * n
+    for i, (x, y) in enumerate(xy):
+        d, q, k, j = math.inf, None, KIND_NONE, -1
+        best = math.inf
+        for jp, (ax, ay) in enumerate(points):
+            dx, dy = x - ax, y - ay
+            e2 = dx * dx + dy * dy
+            if e2 < best:
+                best, q, j = e2, (ax, ay), jp
+        if j >= 0:
+            d, k = math.sqrt(best), KIND_POINT
+        best, js = math.inf, -1
+        for jq, (ax, ay, abx, aby, ab2) in enumerate(segs):
+            t = ((x - ax) * abx + (y - ay) * aby) / ab2 if ab2 > 0 else 0.0
+            t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
+            qx, qy = ax + t * abx, ay + t * aby
+            dx, dy = x - qx, y - qy
+            e2 = dx * dx + dy * dy
+            if e2 < best:
+                best, qs, js = e2, (qx, qy), jq
+        if js >= 0:
+            ds = math.sqrt(best)
+            if ds < d:
+                d, q, k, j = ds, qs, KIND_SEGMENT, js
+        if not d < static_range:
+            d, k = math.inf, KIND_NONE
+        if robots:
+            best, jr = math.inf, -1
+            for jq, (ox, oy) in enumerate(xy):
+                if jq != i:
+                    dx, dy = x - ox, y - oy
+                    e2 = dx * dx + dy * dy
+                    if e2 < best:
+                        best, jr = e2, jq
+            dr = math.sqrt(best)
+            if dr < robot_range and dr < d:
+                d, q, k, j = dr, xy[jr], KIND_ROBOT, jr
+        if k != KIND_NONE:
+            dist[i], point[i], kind[i], index[i] = d, q, k, j
+    return ClosestObstacles(np.array(dist), np.array(point), np.array(kind, dtype=np.int64),
+                            np.array(index, dtype=np.int64))
+
+
 def _closest(p, pts, seg, avoid_robots, robot_range, static_range=np.inf,
              statics=None) -> ClosestObstacles:
     """Closest obstacle among static ones nearer than ``static_range`` and robots nearer than
     ``robot_range`` (ties: static first, then the lower index; ``statics``: a :class:`_Statics`
     of ``pts`` and ``seg``, built here if None)."""
     n = p.shape[0]
+    if (n <= _SCALAR_MAX_ROBOTS
+            and n * (n + pts.shape[0] + 2 * seg.shape[0]) <= _SCALAR_MAX_PAIRS):
+        return _closest_scalar(p, pts, seg, avoid_robots, robot_range, static_range)
     if n >= _GRID_MIN:
         robots = avoid_robots and n > 1
         nst = pts.shape[0] + seg.shape[0]
