@@ -116,3 +116,14 @@ def test_bad_arguments_are_clear(tmp_path):
         evaluate("nsb_gym/Escort-v0", [], episodes=1, out=str(tmp_path / "z"), methods=["greedy"])
     with pytest.raises(FileNotFoundError, match="config.json"):
         evaluate("nsb_gym/Escort-v0", [str(tmp_path / "nowhere" / "model.zip")], episodes=1)
+
+
+def test_scripted_residual_rules_table():
+    out = _run(["train/scripted_residual.py", "--episodes", "2", "--duration", "4"])
+    rows = [line for line in out.splitlines() if line.startswith("| ") and "---" not in line]
+    assert rows[0].startswith("| rule |") and len(rows) == 1 + 1 + 8
+    ret = {r.split("|")[1].strip(): float(r.split("|")[2].split("±")[0]) for r in rows[1:]}
+    # a formation-gain residual changes the episode (it is applied, not a no-op) ...
+    assert ret["gain 1 (null)"] != ret["nsb"]
+    # ... and the NSB row's paired difference to itself is zero
+    assert rows[1].split("|")[3].strip().startswith("+0 ")

@@ -32,10 +32,10 @@ EF = slice(9, 11)  # own formation error in the agent observation (see the missi
 class Rule:
     """A per-agent residual rule with the interface ``run_episode`` expects of a policy."""
 
-    def __init__(self, kind, k, project, variant="hard", scale=0.3):
+    def __init__(self, kind, k, project, env_kwargs, scale=0.3):
         self.kind, self.k, self.scale = kind, float(k), float(scale)
         self.label = f"{kind} {k:g} ({project})"
-        self.spec = dict(env=ENV, env_kwargs={"variant": variant}, multiagent=True,
+        self.spec = dict(env=ENV, env_kwargs=dict(env_kwargs), multiagent=True,
                          residual=dict(scale=scale, project=project))
 
     def act(self, obs):
@@ -66,12 +66,16 @@ def main(argv=None):
     ap.add_argument("--episodes", type=int, default=20)
     ap.add_argument("--seed", type=int, default=100000, help="first evaluation seed")
     ap.add_argument("--variant", default="hard")
+    ap.add_argument("--duration", type=float, default=None, help="episode length, s (default: 100)")
     args = ap.parse_args(argv)
     seeds = range(args.seed, args.seed + args.episodes)
-    spec = dict(env=ENV, env_kwargs={"variant": args.variant}, residual=None)
+    kw = {"variant": args.variant}
+    if args.duration is not None:
+        kw["duration"] = args.duration
+    spec = dict(env=ENV, env_kwargs=kw, residual=None)
     keys = ("return", "time_to_success", "collisions", "final_formation")
     base = [run_episode("nsb", spec, s).metrics() for s in seeds]
-    rules = [Rule(kind, k, proj, args.variant) for proj in ("null", "none")
+    rules = [Rule(kind, k, proj, kw) for proj in ("null", "none")
              for kind, k in (("gain", 0.5), ("gain", 1.0), ("sidestep", 0.5), ("sidestep", 1.0))]
     print(f"### {ENV} {args.variant}: {args.episodes} episodes, seeds {seeds[0]}..{seeds[-1]}\n")
     print("| rule | return | Δ return vs nsb | time to success (s) | Δ time (s) | collisions | "
