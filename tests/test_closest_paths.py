@@ -11,7 +11,7 @@ def _fields(c):
 
 
 def _assert_same(a, b):
-    for x, y in zip(_fields(a), _fields(b)):
+    for x, y in zip(_fields(a), _fields(b), strict=True):
         assert x.dtype == y.dtype and x.shape == y.shape
         assert np.ascontiguousarray(x).tobytes() == np.ascontiguousarray(y).tobytes()
 

@@ -559,20 +559,26 @@ class ObstacleAvoidance(Task):
         n = p.shape[0]
         active = np.flatnonzero(c.dist < np.inf)
         dist = c.dist[active]
-        diff = _as_rows(_z(p)[active] - _z(c.point)[active])
-        if np.count_nonzero(dist) == dist.size:
-            r = np.empty(diff.shape)
-            np.divide(diff[:, 0], dist, out=r[:, 0])
-            np.divide(diff[:, 1], dist, out=r[:, 1])
+        dz = _z(p)[active]
+        dz -= _z(c.point)[active]
+        if dist.all():
+            r = np.empty((dist.size, 2))
+            rx, ry = r[:, 0], r[:, 1]
+            np.divide(dz.real, dist, out=rx)
+            np.divide(dz.imag, dist, out=ry)
         else:  # a robot on its obstacle: zero row
+            diff = _as_rows(dz)
             r = np.divide(diff, dist[:, None], out=np.zeros_like(diff), where=dist[:, None] > 0)
-        inv = self._inv_sq(r[:, 0] * r[:, 0] + r[:, 1] * r[:, 1])
+            rx, ry = r[:, 0], r[:, 1]
+        s2 = rx * rx
+        s2 += ry * ry
+        inv = self._inv_sq(s2)
         return _ObstacleState(n, c, active, dist, r, inv)
 
     def _sigma_d(self, sigma_d, m, state):
         if sigma_d is None:
             if self.robot_safe_distance == self.safe_distance:
-                return np.full(m, self.safe_distance)
+                return self.safe_distance  # broadcast by the error sigma_d - sigma
             robot = state.closest.kind[state.active] == KIND_ROBOT
             return np.where(robot, self.robot_safe_distance, self.safe_distance)
         return as_vector(sigma_d, m, "sigma_d", allow_scalar=True)
@@ -582,7 +588,7 @@ class ObstacleAvoidance(Task):
         return s.n
 
     def _value(self, s):
-        return s.dist.copy()
+        return s.dist  # a fresh array of the state's own
 
     def _pinv(self, s, x):
         v = np.zeros(s.n, dtype=np.complex128)

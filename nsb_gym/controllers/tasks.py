@@ -88,7 +88,7 @@ class Task:
     def _apply_gain(self, e: np.ndarray) -> np.ndarray:
         g = self._gain
         if isinstance(g, float):
-            return g * e
+            return e if g == 1.0 else g * e  # 1.0 * e is e, bit for bit
         if g.shape[0] != e.shape[0]:
             raise InvalidInput(
                 f"gain: matrix gain is {g.shape} but {type(self).__name__} has dimension "
@@ -260,35 +260,44 @@ class Barycenter(Task):
     """
 
     def _prepare(self, p):
-        return p
+        return _Deviation(p)
+
+    def _prepare_shared(self, p, shared):
+        return _deviation(p, shared)
 
     @staticmethod
-    def _n(p):
-        return p.shape[0]
+    def _n(s):
+        return s.n
 
-    def _value(self, p):
-        m = _zmean(p)
-        return np.array([m.real, m.imag])
+    def _value(self, s):
+        return np.array([s.mean.real, s.mean.imag])
 
-    def _pinv(self, p, x):
-        return _filled(p.shape[0], complex(x[0], x[1]))
+    def _pinv(self, s, x):
+        return _filled(s.n, complex(x[0], x[1]))
 
-    def _null(self, p, v):
+    def _null(self, s, v):
         return _as_rows(_z(v) - _zmean(v))
 
-    def _jacobian(self, p):
-        n = p.shape[0]
-        return np.tile(np.eye(2), n) / n
+    def _jacobian(self, s):
+        return np.tile(np.eye(2), s.n) / s.n
 
 
 class _Deviation:
-    """Shared geometry of the spread tasks: deviations from the barycenter."""
+    """Shared geometry of the barycenter and spread tasks: the barycenter ``mean`` (x + iy) and
+    the deviations ``d`` (n, 2) from it (computed on first use)."""
 
-    __slots__ = ("n", "d")
+    __slots__ = ("n", "mean", "_p", "_d")
 
     def __init__(self, p):
         self.n = p.shape[0]
-        self.d = _as_rows(_z(p) - _zmean(p))
+        self.mean = _zmean(p)
+        self._p, self._d = p, None
+
+    @property
+    def d(self) -> np.ndarray:
+        if self._d is None:
+            self._d = _as_rows(_z(self._p) - self.mean)
+        return self._d
 
 
 def _deviation(p, shared: dict) -> _Deviation:
@@ -508,6 +517,16 @@ class Circle(Task):
         return np.abs(e) > tolerance
 
 
+def _cycled(a: np.ndarray, shift: int) -> np.ndarray:
+    """``np.roll(a, shift, axis=0)`` for shift = +1 or -1 (without roll's Python overhead)."""
+    out = np.empty_like(a)
+    if shift == 1:
+        out[0], out[1:] = a[-1], a[:-1]
+    else:
+        out[-1], out[:-1] = a[0], a[1:]
+    return out
+
+
 class _PerimeterState:
     __slots__ = ("n", "row", "length")
 
@@ -554,10 +573,10 @@ class Perimeter(Task):
         rel = p - self._target
         order = np.argsort(np.arctan2(rel[:, 1], rel[:, 0]), kind="stable")
         q = p[order]
-        side = q - np.roll(q, 1, axis=0)  # side_j = p_kj - p_kj-1
+        side = q - _cycled(q, 1)  # side_j = p_kj - p_kj-1
         length = np.sqrt(np.einsum("ij,ij->i", side, side))
         u = np.divide(side, length[:, None], out=np.zeros_like(side), where=length[:, None] > 0)
-        row_sorted = u - np.roll(u, -1, axis=0)  # u_j - u_{j+1}
+        row_sorted = u - _cycled(u, -1)  # u_j - u_{j+1}
         row = np.empty_like(p)
         row[order] = row_sorted
         return _PerimeterState(n, row, float(length.sum()))
