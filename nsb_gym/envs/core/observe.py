@@ -23,7 +23,7 @@ import numpy as np
 
 from ...controllers.obstacle import segment_closest_points
 
-__all__ = ["obs_size", "build_observations", "pair_sq_distances"]
+__all__ = ["obs_size", "build_observations", "pair_sq_distances", "kd_neighbours"]
 
 
 def obs_size(cfg, n_features: int) -> int:
@@ -31,37 +31,41 @@ def obs_size(cfg, n_features: int) -> int:
     return 7 + n_features + 3 * cfg.n_neighbours + 3 * cfg.n_obstacles + (2 if cfg.expert_in_obs else 0)
 
 
-def _k_nearest(p: np.ndarray, q: np.ndarray, k: int, exclude_self: bool, d2=None):
-    """Indices (n, k') of the k' = min(k, available) nearest rows of q to each row of p, nearest
-    first, and whether each was found (a finite distance).
+def _k_nearest(p: np.ndarray, k: int, d2=None, knn=None):
+    """Indices (n, k') of the k' = min(k, n - 1) nearest other robots of each robot, nearest first,
+    and whether each was found (a finite distance).
 
-    ``d2``: the (n, m) squared distances of the dense search (inf diagonal when
-    ``exclude_self``), computed here if None; above 96 rows of q a k-d tree is used instead."""
-    n, m = p.shape[0], q.shape[0]
-    kk = max(0, min(k, m - (1 if exclude_self else 0)))
+    Up to 96 robots from ``d2``, the (n, n) squared distances with an inf diagonal (computed here
+    if None); above, from a k-d tree query ``knn(p, k' + 1)`` -> (distances, indices), the robot
+    itself first (:func:`kd_neighbours` if None)."""
+    n = p.shape[0]
+    kk = max(0, min(k, n - 1))
     if kk == 0:
         return np.zeros((n, 0), dtype=np.intp), np.zeros((n, 0), dtype=bool)
-    if m > 96:
-        from scipy.spatial import cKDTree
-
-        d, j = cKDTree(q).query(p, k=kk + (1 if exclude_self else 0))
-        d, j = d.reshape(n, -1), j.reshape(n, -1)
-        if exclude_self:
-            d, j = d[:, 1:], j[:, 1:]
-        return j, np.isfinite(d)
+    if n > 96:
+        d, j = (knn or kd_neighbours)(p, kk + 1)
+        return j[:, 1:], np.isfinite(d[:, 1:])
     if d2 is None:
-        d2 = pair_sq_distances(p, q, exclude_self)
+        d2 = pair_sq_distances(p)
     j = np.argsort(d2, axis=1, kind="stable")[:, :kk]
     return j, np.isfinite(np.take_along_axis(d2, j, axis=1))
 
 
-def pair_sq_distances(p: np.ndarray, q: np.ndarray, exclude_self: bool) -> np.ndarray:
-    """(n, m) squared distances between the rows of p and q (inf on the diagonal when
-    ``exclude_self``): the arithmetic of the dense nearest-robot search of the controllers."""
-    diff = p[:, None, :] - q[None, :, :]
+def kd_neighbours(p: np.ndarray, k: int):
+    """Distances and indices (n, k) of the k nearest robots of each robot (itself included) from
+    a k-d tree."""
+    from scipy.spatial import cKDTree
+
+    d, j = cKDTree(p).query(p, k=k)
+    return d.reshape(p.shape[0], -1), j.reshape(p.shape[0], -1)
+
+
+def pair_sq_distances(p: np.ndarray) -> np.ndarray:
+    """(n, n) squared distances between the robots at ``p``, inf on the diagonal: the arithmetic
+    of the dense nearest-robot search of the controllers."""
+    diff = p[:, None, :] - p[None, :, :]
     d2 = np.einsum("ijk,ijk->ij", diff, diff)
-    if exclude_self:
-        np.fill_diagonal(d2, np.inf)
+    np.fill_diagonal(d2, np.inf)
     return d2
 
 
@@ -103,8 +107,10 @@ def build_observations(sim, features: np.ndarray, expert: np.ndarray | None) -> 
     c += n_feat
     K, M = cfg.n_neighbours, cfg.n_obstacles
     if K:
-        j, present = _k_nearest(p, p, K, exclude_self=True,
-                                d2=sim.pair_sq_distances(p) if n <= 96 else None)
+        if n <= 96:
+            j, present = _k_nearest(p, K, d2=sim.pair_sq_distances(p))
+        else:
+            j, present = _k_nearest(p, K, knn=sim.kd_neighbours)
         blk = rows[:, c:c + 3 * K].reshape(n, K, 3)
         kk = j.shape[1]
         blk[:, kk:] = 0.0  # fewer robots than K: absent entries

@@ -65,14 +65,22 @@ class NSBParallelEnv(MissionEnvCore, ParallelEnv):
     def _set_agents(self, agents):
         self.agents = agents
         self._agent_set = frozenset(agents)
+        # their robots' rows, as a slice when every agent is live
+        self._agent_rows = slice(None) if agents == self.possible_agents else \
+            np.array([self._index[a] for a in agents], dtype=np.intp)
 
     def _live_agents(self):
         if self.config.remove_failed:
             return [a for i, a in enumerate(self.possible_agents) if self.sim.alive[i]]
         return list(self.possible_agents)
 
-    def _obs_dict(self):
-        return {a: self._obs[self._index[a]].copy() for a in self.agents}
+    def _obs_dict(self, agents=None):
+        """Agent -> its observation row, each an independent array (rows of one fresh copy)."""
+        agents = self.agents if agents is None else agents
+        if agents == self.possible_agents:
+            return dict(zip(agents, self._obs.copy()))
+        rows = self._obs[[self._index[a] for a in agents]]
+        return dict(zip(agents, rows))
 
     def _action_matrix(self, actions) -> np.ndarray:
         """The (n_robots, 2) float64 reference matrix of an action dict (zeros for missing agents);
@@ -82,13 +90,16 @@ class NSBParallelEnv(MissionEnvCore, ParallelEnv):
             return a
         index, live = self._index, self._agent_set
         try:
-            rows = [index[agent] for agent in actions if agent in live]
+            if len(actions) == len(self.agents) and list(actions) == self.agents:
+                rows = self._agent_rows  # every live agent, in order (the usual dict)
+            else:
+                rows = [index[agent] for agent in actions if agent in live]
             x = np.asarray(list(actions.values()), dtype=np.float64)
         except Exception:  # reported agent by agent below
             rows, x = None, None
         # one vectorised check of the common case; any problem is reported agent by agent
-        if rows is not None and len(rows) == len(actions) and x.shape == (len(rows), 2) \
-                and np.isfinite(x).all():
+        if rows is not None and x.shape == (len(actions), 2) and np.isfinite(x).all() \
+                and (type(rows) is slice or len(rows) == len(actions)):
             a[rows] = x
             return a
         for agent, act in actions.items():
@@ -127,10 +138,12 @@ class NSBParallelEnv(MissionEnvCore, ParallelEnv):
         else:
             report = before
             terms = dict.fromkeys(report, False)
-        obs = {ag: self._obs[index[ag]].copy() for ag in report}
+        obs = self._obs_dict(report)
         rewards = dict.fromkeys(report, reward)
         truncs = dict.fromkeys(report, truncated)
-        infos = {ag: dict(info, alive=alive[index[ag]]) for ag in report}
+        # one independent info dict per agent (copies of the two possible ones)
+        by_alive = (dict(info, alive=False), dict(info, alive=True))
+        infos = {ag: by_alive[alive[index[ag]]].copy() for ag in report}
         if truncated:
             self._set_agents([])
         elif self.config.remove_failed:
@@ -147,4 +160,6 @@ class NSBParallelEnv(MissionEnvCore, ParallelEnv):
         """Expert action of every live agent: ``method`` in "nsb", "layered", "motor_schema",
         from the measured positions with the mission's priorities and supervisor."""
         a = self.sim.expert_actions(method).astype(np.float32)
+        if self.agents == self.possible_agents:
+            return dict(zip(self.agents, a))
         return {ag: a[self._index[ag]] for ag in self.agents}

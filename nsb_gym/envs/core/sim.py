@@ -27,9 +27,9 @@ import numpy as np
 
 from ...controllers import METHODS, combine
 from ...controllers.obstacle import _DENSE_ROBOTS_MAX as _DENSE_MAX
-from ...controllers.obstacle import _nearest_robots, closest_obstacles
+from ...controllers.obstacle import closest_obstacles
 from ...controllers.unicycle import point_offset_control, quantize, saturate_unicycle
-from .observe import pair_sq_distances
+from .observe import kd_neighbours, pair_sq_distances
 from .scenario import Snapshot, StepMetrics
 from .world import World
 
@@ -60,6 +60,7 @@ class MissionSim:
         self.time = 0.0
         self.steps = 0
         self._pair_p = self._pair_d2 = None
+        self._kd_p = self._kd_k = self._kd = None
 
     # ------------------------------------------------------------------ reset
     def reset(self, rng: np.random.Generator):
@@ -136,8 +137,15 @@ class MissionSim:
         """Squared robot-robot distances (n, n) of positions ``p`` (inf diagonal), computed once
         per positions array (the snapshot's, shared by the metrics and the observations)."""
         if p is not self._pair_p:
-            self._pair_p, self._pair_d2 = p, pair_sq_distances(p, p, True)
+            self._pair_p, self._pair_d2 = p, pair_sq_distances(p)
         return self._pair_d2
+
+    def kd_neighbours(self, p: np.ndarray, k: int):
+        """:func:`~nsb_gym.envs.core.observe.kd_neighbours` of ``p`` (large teams), computed once
+        per positions array and ``k``."""
+        if p is not self._kd_p or k != self._kd_k:
+            self._kd_p, self._kd_k, self._kd = p, k, kd_neighbours(p, k)
+        return self._kd
 
     # ------------------------------------------------------------------ expert
     def expert_velocities(self, method: str = "nsb") -> np.ndarray:
@@ -266,7 +274,10 @@ class MissionSim:
             # the smallest entry of the pairwise table the observations share (sqrt is monotone)
             best = min(best, float(np.sqrt(self.pair_sq_distances(p).min())) - 2 * r)
         elif p.shape[0] > 1:
-            d, _ = _nearest_robots(p, np.inf)
+            # the k-d tree query the observations make (its second column: the nearest other
+            # robot, or a coincident one), so one tree serves both
+            k = max(2, min(self.cfg.n_neighbours, p.shape[0] - 1) + 1)
+            d = self.kd_neighbours(p, k)[0][:, 1]
             best = min(best, float(d.min()) - 2 * r)
         if self.points.shape[0]:
             c = closest_obstacles(p, points=self.points, avoid_robots=False)
