@@ -6,7 +6,7 @@ time per compose, the speed-up and the largest difference. Geometry: robots on a
 0.3 m spacing, 20 point obstacles and 4 segments, safe distance 0.2 m, activation range 0.25 m, so
 a realistic share of robots has an active obstacle row.
 
-Run: ``python benchmarks/bench_nsb.py [--sizes 10 100 1000 10000] [--no-robots]``
+Run: ``python benchmarks/bench_nsb.py [--sizes 6 10 100 1000 10000] [--no-robots]``
 """
 
 from __future__ import annotations
@@ -69,7 +69,7 @@ def timeit(fn, min_time=0.3):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sizes", type=int, nargs="+", default=[10, 100, 1000, 10000])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[6, 10, 100, 1000, 10000])
     ap.add_argument("--dense-max", type=int, default=1000, help="largest n for the dense reference")
     ap.add_argument("--no-robots", action="store_true", help="static obstacles only")
     args = ap.parse_args()
