@@ -6,7 +6,12 @@ For every mission at the thesis' robot count, and for mission 1 at 50, 200 and 1
 same run; and a bare-Pymunk floor (the same circles, 10 sub-steps, velocities set through
 ``pymunk.batch``).
 
-Run: ``python benchmarks/bench_envs.py [--steps 300] [--sizes 50 200 1000]``
+Every rate is the best of ``--repeats`` back-to-back timing windows of ``--steps`` steps (the
+machine is shared, so the best window is the least disturbed one). The last two columns are the
+bare-Pymunk floor over the NSB-expert rate (the issue's goal: at most 5) and the NSB-expert rate
+over MPE2's.
+
+Run: ``python benchmarks/bench_envs.py [--steps 300] [--repeats 5] [--sizes 50 200 1000]``
 """
 
 from __future__ import annotations
@@ -19,7 +24,18 @@ import numpy as np
 from nsb_gym.envs.registry import MISSIONS, load
 
 
-def bench_env(mission, n, expert, steps):
+def _best_rate(step, steps, repeats):
+    """Steps per second of ``step()``, the best of ``repeats`` windows of ``steps`` calls."""
+    best = 0.0
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            step()
+        best = max(best, steps / (time.perf_counter() - t0))
+    return best
+
+
+def bench_env(mission, n, expert, steps, repeats=1):
     mod = load(mission)
     kw = {} if n is None else {"n_robots": n}
     env = mod.parallel_env(duration=1e6, **kw)
@@ -36,13 +52,10 @@ def bench_env(mission, n, expert, steps):
 
     for _ in range(5):
         env.step(act())
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        env.step(act())
-    return n_robots, steps / (time.perf_counter() - t0)
+    return n_robots, _best_rate(lambda: env.step(act()), steps, repeats)
 
 
-def bench_mpe(n, steps):
+def bench_mpe(n, steps, repeats=1):
     try:
         from mpe2 import simple_spread_v3
     except ImportError:
@@ -52,13 +65,10 @@ def bench_mpe(n, steps):
     sp = {a: env.action_space(a) for a in env.agents}
     for a, s in sp.items():
         s.seed(0)
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        env.step({a: s.sample() for a, s in sp.items()})
-    return steps / (time.perf_counter() - t0)
+    return _best_rate(lambda: env.step({a: s.sample() for a, s in sp.items()}), steps, repeats)
 
 
-def bench_pymunk(n, steps):
+def bench_pymunk(n, steps, repeats=1):
     import pymunk
     import pymunk.batch as pb
 
@@ -72,8 +82,8 @@ def bench_pymunk(n, steps):
     fields = pb.BodyFields.VELOCITY | pb.BodyFields.ANGULAR_VELOCITY
     buf = pb.Buffer()
     rng = np.random.default_rng(0)
-    t0 = time.perf_counter()
-    for _ in range(steps):
+
+    def step():
         v = rng.uniform(-0.4, 0.4, (n, 3))
         v[:, 2] = 0
         for _ in range(10):
@@ -85,26 +95,31 @@ def bench_pymunk(n, steps):
             out.set_float_buf(rec.reshape(-1))
             pb.set_space_bodies(space, fields, out)
             space.step(0.01)
-    return steps / (time.perf_counter() - t0)
+
+    return _best_rate(step, steps, repeats)
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=300)
+    ap.add_argument("--repeats", type=int, default=3, help="timing windows per rate (best kept)")
     ap.add_argument("--sizes", type=int, nargs="+", default=[50, 200, 1000])
     args = ap.parse_args()
     rows = [(m, None) for m in MISSIONS] + [("barycenter_variance", n) for n in args.sizes]
     print("| mission | robots | NSB expert (steps/s) | random (steps/s) | MPE2 simple_spread (steps/s) "
-          "| bare Pymunk (steps/s) |")
-    print("|---|---:|---:|---:|---:|---:|")
+          "| bare Pymunk (steps/s) | floor / NSB | NSB / MPE2 |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    reps = args.repeats
     for mission, n in rows:
         steps = args.steps if (n or 6) <= 200 else max(20, args.steps // 10)
-        n_r, sps_e = bench_env(mission, n, True, steps)
-        _, sps_r = bench_env(mission, n, False, steps)
-        mpe = bench_mpe(n_r, max(10, steps // (1 + n_r // 10)))
-        floor = bench_pymunk(n_r, steps)
+        n_r, sps_e = bench_env(mission, n, True, steps, reps)
+        _, sps_r = bench_env(mission, n, False, steps, reps)
+        mpe = bench_mpe(n_r, max(10, steps // (1 + n_r // 10)), reps)
+        floor = bench_pymunk(n_r, steps, reps)
         mpe_s = f"{mpe:.0f}" if mpe is not None else "not installed"
-        print(f"| {mission} | {n_r} | {sps_e:.0f} | {sps_r:.0f} | {mpe_s} | {floor:.0f} |")
+        vs_mpe = f"{sps_e / mpe:.1f}x" if mpe else "n/a"
+        print(f"| {mission} | {n_r} | {sps_e:.0f} | {sps_r:.0f} | {mpe_s} | {floor:.0f} | "
+              f"{floor / sps_e:.1f} | {vs_mpe} |", flush=True)
 
 
 if __name__ == "__main__":

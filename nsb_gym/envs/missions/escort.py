@@ -107,6 +107,7 @@ class EscortScenario(Scenario):
         self.circle = Circle(cfg.target_start, gain=cfg.gain_circle)
         self.perimeter = Perimeter(cfg.target_start, gain=cfg.gain_perimeter)
         self._ball_seen = None  # the target position the tasks hold
+        self._sigmas = {}  # robots in the arena -> circle and perimeter references
 
     def build(self, sim, rng):
         cfg = self.cfg
@@ -149,13 +150,22 @@ class EscortScenario(Scenario):
             self._ball_seen = c
         return c
 
+    def _sigma_d(self, n: int):
+        """Circle and perimeter references for ``n`` robots in the arena (cached, read-only)."""
+        out = self._sigmas.get(n)
+        if out is None:
+            out = (Circle.sigma_d_for_radius(self.radius(n), n),
+                   Perimeter.sigma_d_for_window(self.cfg.window, n))
+            for a in out:
+                a.setflags(write=False)
+            self._sigmas[n] = out
+        return out
+
     def stack(self, snap):
         c = self._update(snap)
-        n = snap.positions.shape[0]
-        r = self.radius(n)
+        circle, perimeter = self._sigma_d(snap.positions.shape[0])
         return [(self.obstacle, None), (self.barycenter, c, snap.ball_velocity),
-                (self.circle, Circle.sigma_d_for_radius(r, n)),
-                (self.perimeter, Perimeter.sigma_d_for_window(self.cfg.window, n))]
+                (self.circle, circle), (self.perimeter, perimeter)]
 
     def _e(self, snap):
         return self.per_snapshot(snap, self._errors_of)
