@@ -114,7 +114,7 @@ def main():
         steps = args.steps if (n or 6) <= 200 else max(20, args.steps // 10)
         n_r, sps_e = bench_env(mission, n, True, steps, reps)
         _, sps_r = bench_env(mission, n, False, steps, reps)
-        mpe = bench_mpe(n_r, max(10, steps // (1 + n_r // 10)), reps)
+        mpe = bench_mpe(n_r, max(10, steps // (1 + n_r // 10)), reps if n_r <= 200 else 1)
         floor = bench_pymunk(n_r, steps, reps)
         mpe_s = f"{mpe:.0f}" if mpe is not None else "not installed"
         vs_mpe = f"{sps_e / mpe:.1f}x" if mpe else "n/a"
