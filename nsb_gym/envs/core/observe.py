@@ -47,8 +47,24 @@ def _k_nearest(p: np.ndarray, k: int, d2=None, knn=None):
         return j[:, 1:], np.isfinite(d[:, 1:])
     if d2 is None:
         d2 = pair_sq_distances(p)
+    if kk <= _FEW:
+        # kk argmin passes: each takes the first of the smallest, as the stable sort does
+        # (finite distances; anything else is left to the sort below)
+        w = d2.copy()
+        r = np.arange(n)
+        j = np.empty((n, kk), dtype=np.intp)
+        for c in range(kk):
+            jc = w.argmin(axis=1)
+            j[:, c] = jc
+            w[r, jc] = np.inf
+        found = np.isfinite(d2[r[:, None], j])
+        if found.all():
+            return j, found
     j = np.argsort(d2, axis=1, kind="stable")[:, :kk]
     return j, np.isfinite(np.take_along_axis(d2, j, axis=1))
+
+
+_FEW = 4  # up to this many neighbours, repeated argmin beats sorting every row
 
 
 def kd_neighbours(p: np.ndarray, k: int):
@@ -61,10 +77,15 @@ def kd_neighbours(p: np.ndarray, k: int):
 
 
 def pair_sq_distances(p: np.ndarray) -> np.ndarray:
-    """(n, n) squared distances between the robots at ``p``, inf on the diagonal: the arithmetic
-    of the dense nearest-robot search of the controllers."""
-    diff = p[:, None, :] - p[None, :, :]
-    d2 = np.einsum("ijk,ijk->ij", diff, diff)
+    """(n, n) squared distances between the robots at ``p``, inf on the diagonal: dx^2 + dy^2,
+    the values of the dense nearest-robot search of the controllers (whose two-term einsum sums
+    the same two products), one coordinate at a time (no (n, n, 2) temporary)."""
+    x, y = p[:, 0], p[:, 1]
+    d2 = x[:, None] - x
+    d2 *= d2
+    dy = y[:, None] - y
+    dy *= dy
+    d2 += dy
     np.fill_diagonal(d2, np.inf)
     return d2
 
