@@ -60,6 +60,9 @@ def obstacle_violation(task, p) -> float:
     if p.shape[0] == 0:
         return 0.0
     c = task.closest(p)
-    kind_d = np.where(c.kind == KIND_ROBOT, task.robot_safe_distance, task.safe_distance)
-    gap = kind_d - c.dist
-    return float(max(0.0, np.max(np.where(np.isfinite(gap), gap, -np.inf), initial=0.0)))
+    if task.robot_safe_distance == task.safe_distance:
+        gap = task.safe_distance - c.dist
+    else:
+        gap = np.where(c.kind == KIND_ROBOT, task.robot_safe_distance, task.safe_distance) - c.dist
+    # the largest finite gap, at least 0 (fmax skips NaN; no obstacle is a gap of -inf)
+    return float(np.fmax.reduce(gap, initial=0.0))

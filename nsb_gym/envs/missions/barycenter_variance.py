@@ -125,7 +125,9 @@ class BarycenterVarianceScenario(Scenario):
 
     def agent_features(self, snap):
         eb, ev = self._e(snap)
-        return np.broadcast_to(np.concatenate([eb, ev]), (snap.positions.shape[0], 4))
+        out = np.empty((snap.positions.shape[0], 4))
+        out[:, 0:2], out[:, 2:4] = eb, ev
+        return out
 
     def success(self, m):
         return m.errors["barycenter"] < self.cfg.success_barycenter and \
