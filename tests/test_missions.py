@@ -99,17 +99,31 @@ def test_mission2_dynamic_obstacle_avoided_then_formation_restored(seed):
     assert log[-1]["collisions"] == 0
 
 
-@pytest.mark.xfail(reason="known gap: when all six robots converge on the centre the one-closest-"
-                          "obstacle task lets robots touch and swaps can stall; see the issue note",
-                   strict=False)
-def test_mission3_completes_three_swaps():
-    env, log = run(circular_formation_v0, 0)
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_mission3_completes_three_swaps_without_contact(seed):
+    env, log = run(circular_formation_v0, seed)
     sc = env.scenario
     assert sc.swaps == 3
     assert sc.swap_times[0] < 20.0  # circle reached in under 20 s (thesis)
+    assert sc.swap_times[-1] < 75.0  # three swaps in about 70 s (thesis)
     assert log[-1]["success"], log[-1]["task_errors"]
     assert log[-1]["task_errors"]["barycenter"] < 0.03
-    assert log[-1]["collisions"] == 0
+    # "the change is correctly achieved avoiding collision among the robots and with the obstacle"
+    assert env.sim.world.contacts == {"robot_robot": 0, "robot_obstacle": 0, "robot_ball": 0,
+                                      "robot_wall": 0}
+    assert min(i["min_separation"] for i in log) > 0.0
+    # the ball did cross the circle during the last swap
+    assert np.linalg.norm(env.sim.ball_position - sc.sigma_b) < 0.5 or \
+        env.sim.ball_position[0] > sc.sigma_b[0]
+
+
+def test_mission3_literal_thesis_rule_collides_in_the_centre():
+    """The documented reason for the mission's obstacle supervisor: one closest obstacle per
+    robot, active only inside d, lambda_o = 1 lets the converging robots touch."""
+    env, log = run(circular_formation_v0, 0, obstacle_levels=1, braking=False,
+                   activation_range=0.16, ball_activation_range=0.30, ball_feedforward=False,
+                   gain_obstacle=1.0)
+    assert env.sim.world.contacts["robot_robot"] > 0
 
 
 @pytest.mark.parametrize("seed", [0, 1])

@@ -115,6 +115,8 @@ def compose(p, stack) -> np.ndarray:
     shared = {}
     for task, sd, sdd in reversed(levels):
         state = task._prepare_shared(p, shared)
+        if task.gated:
+            state, sd = task._gate(state, sd, v)
         vi = task._velocity(state, sd, sdd)[0]
         v = vi if v is None else vi + task._null(state, v)
     return v
@@ -128,15 +130,22 @@ def compose_terms(p, stack) -> ComposeTerms:
     """
     p = as_positions(p)
     levels = _levels(stack)
-    states, terms = [], []
     shared = {}
-    for task, sd, sdd in levels:
+    # bottom-up, as compose: gated tasks see the velocity composed below them
+    own, v = [], None
+    for task, sd, sdd in reversed(levels):
         st = task._prepare_shared(p, shared)
+        if task.gated:
+            st, sd = task._gate(st, sd, v)
         vi, sig, e = task._velocity(st, sd, sdd)
+        own.append((st, vi, sig, e))
+        v = vi if v is None else vi + task._null(st, v)
+    own.reverse()
+    terms = []
+    for k, ((task, _, _), (st, vi, sig, e)) in enumerate(zip(levels, own)):
         c = vi
-        for higher, hst in zip(reversed([lv[0] for lv in levels[:len(states)]]), reversed(states)):
-            c = higher._null(hst, c)
-        states.append(st)
+        for j in range(k - 1, -1, -1):
+            c = levels[j][0]._null(own[j][0], c)
         terms.append(LevelTerm(task, sig, e, vi, c))
     total = np.sum([t.contribution for t in terms], axis=0)
     return ComposeTerms(total, tuple(terms))
@@ -157,6 +166,8 @@ def layered(p, stack, tolerance: float = 1e-3) -> np.ndarray:
     shared = {}
     for task, sd, sdd in _levels(stack):
         st = task._prepare_shared(p, shared)
+        if task.gated:
+            st, sd = task._gate(st, sd, None)
         vi, _, e = task._velocity(st, sd, sdd)
         take = free & task._active_vehicles(st, e, tolerance)
         v[take] = vi[take]
@@ -179,7 +190,10 @@ def motor_schema(p, stack, weights=None, max_speed=None) -> np.ndarray:
     v = np.zeros_like(p)
     shared = {}
     for wi, (task, sd, sdd) in zip(w, levels):
-        v += wi * task._velocity(task._prepare_shared(p, shared), sd, sdd)[0]
+        st = task._prepare_shared(p, shared)
+        if task.gated:
+            st, sd = task._gate(st, sd, None)
+        v += wi * task._velocity(st, sd, sdd)[0]
     return saturate(v, max_speed)
 
 

@@ -38,7 +38,7 @@ import math
 import numpy as np
 
 from ._validate import as_points, as_positions, as_segments, as_vector
-from .errors import TaskDefinitionError
+from .errors import InvalidInput, TaskDefinitionError
 from .tasks import Task, _as_rows, _blocks_to_coo, _blocks_to_dense, _z
 
 __all__ = ["ObstacleAvoidance", "ClosestObstacles", "closest_obstacles", "segment_closest_points",
@@ -468,13 +468,71 @@ def _closest(p, pts, seg, avoid_robots, robot_range, static_range=np.inf,
     return ClosestObstacles(dist, point, kind, index)
 
 
-class _ObstacleState:
-    __slots__ = ("n", "closest", "active", "dist", "r", "rz", "inv")
+def _kth_closest(p, pts, seg, avoid_robots, robot_range, static_range, k) -> ClosestObstacles:
+    """The ``k``-th closest obstacle (0 = closest) of every vehicle among the same candidates as
+    :func:`_closest` (statics nearer than ``static_range``, robots nearer than ``robot_range``),
+    ties by the same rule (static first, then the lower index). O(n (n + statics)) dense up to
+    ``_DENSE_ROBOTS_MAX`` robots, robots from a k-d tree above."""
+    n = p.shape[0]
+    ds, qs, kinds, idxs = [], [], [], []
+    if pts.shape[0]:
+        q = np.broadcast_to(pts[None], (n,) + pts.shape)
+        ds.append(np.hypot(*(p[:, None, :] - q).transpose(2, 0, 1)))
+        qs.append(q)
+        kinds.append(np.full(pts.shape[0], KIND_POINT))
+        idxs.append(np.broadcast_to(np.arange(pts.shape[0]), (n, pts.shape[0])))
+    if seg.shape[0]:
+        q = segment_closest_points(p, seg)
+        ds.append(np.hypot(*(p[:, None, :] - q).transpose(2, 0, 1)))
+        qs.append(q)
+        kinds.append(np.full(seg.shape[0], KIND_SEGMENT))
+        idxs.append(np.broadcast_to(np.arange(seg.shape[0]), (n, seg.shape[0])))
+    if ds and np.isfinite(static_range):
+        for d in ds:
+            d[~(d < static_range)] = np.inf
+    if avoid_robots and n > 1:
+        if n <= _DENSE_ROBOTS_MAX:
+            j = np.broadcast_to(np.arange(n), (n, n))
+            d = np.hypot(*(p[:, None, :] - p[None, :, :]).transpose(2, 0, 1))
+            np.fill_diagonal(d, np.inf)
+        else:
+            from scipy.spatial import cKDTree
 
-    def __init__(self, n, closest, active, dist, r, inv):
+            d, j = cKDTree(p).query(p, k=min(n, k + 2), distance_upper_bound=robot_range)
+            d, j = d.reshape(n, -1), j.reshape(n, -1)
+            d[j == np.arange(n)[:, None]] = np.inf  # the robot itself
+            j = np.where(j < n, j, 0)
+        d = np.where(d < robot_range, d, np.inf)
+        ds.append(d)
+        qs.append(p[j])
+        kinds.append(np.full(d.shape[1], KIND_ROBOT))
+        idxs.append(j)
+    dist = np.full(n, np.inf)
+    point = p.copy()
+    kind = np.zeros(n, dtype=np.int64)
+    index = np.full(n, -1, dtype=np.int64)
+    if ds:
+        D = np.concatenate(ds, axis=1)
+        if D.shape[1] > k:
+            col = np.argsort(D, axis=1, kind="stable")[:, k]
+            rows = np.arange(n)
+            d = D[rows, col]
+            hit = np.isfinite(d)
+            dist[hit] = d[hit]
+            point[hit] = np.concatenate(qs, axis=1)[rows, col][hit]
+            kind[hit] = np.concatenate(kinds)[col][hit]
+            index[hit] = np.concatenate(idxs, axis=1)[rows, col][hit]
+    return ClosestObstacles(dist, point, kind, index)
+
+
+class _ObstacleState:
+    __slots__ = ("n", "closest", "active", "dist", "r", "rz", "inv", "ff")
+
+    def __init__(self, n, closest, active, dist, r, inv, ff=None):
         self.n, self.closest, self.active, self.dist, self.r = n, closest, active, dist, r
         self.rz = _z(r)  # the rows r_i as complex numbers
         self.inv = inv  # damped 1 / |r_i|^2 of the active rows
+        self.ff = ff  # r_i^T v_o of the rows whose obstacle is a moving point, else None
 
 
 class ObstacleAvoidance(Task):
@@ -492,6 +550,17 @@ class ObstacleAvoidance(Task):
         robot_activation_range: R for robot-robot rows; defaults to ``robot_safe_distance`` if that
             is given, else ``activation_range``.
         gain: lambda_o, a scalar (or an (m, m) matrix, m = number of active vehicles).
+        rank: which obstacle each vehicle takes: 0 the closest (the thesis' task), 1 the second
+            closest, ... Thesis 4.1.7 gives simultaneous obstacles priorities by distance, closest
+            first: stack the tasks of rank 0, 1, ... as successive priority levels.
+        braking: off (default) the thesis' rule above. On, a row whose distance is between d and
+            R only *holds* it (sigma_d = the current distance, so no approach and no pull-in),
+            and inside :func:`~nsb_gym.controllers.compose` it acts only while the velocity
+            composed by the lower-priority levels approaches its obstacle; rows below d push
+            out to d as before. Layered and motor schema, which compose no lower velocity,
+            keep only the rows below d. This removes the two failure modes of the rule in
+            dense traffic: robots entering the safety circle of a second robot (the first one
+            only stops them once inside), and pull-in locking pairs at distance d.
 
     ``sigma_d`` may be None (= d, per row by the kind of the closest obstacle), a scalar or an
     (m,) array.
@@ -502,8 +571,13 @@ class ObstacleAvoidance(Task):
 
     def __init__(self, points=None, segments=None, safe_distance=0.16, activation_range=None,
                  avoid_robots=True, gain=1.0, robot_safe_distance=None, robot_activation_range=None,
-                 **kwargs):
+                 rank=0, braking=False, **kwargs):
         super().__init__(gain, **kwargs)
+        if isinstance(rank, bool) or not isinstance(rank, (int, np.integer)) or rank < 0:
+            raise TaskDefinitionError(f"rank: expected an integer >= 0 (0 = closest), got {rank!r}")
+        self.rank = int(rank)
+        self.braking = bool(braking)
+        self.gated = self.braking
         d = float(safe_distance)
         if not (np.isfinite(d) and d > 0):
             raise TaskDefinitionError(f"safe_distance: must be finite and > 0 m, got {safe_distance}")
@@ -526,11 +600,25 @@ class ObstacleAvoidance(Task):
         self.avoid_robots = bool(avoid_robots)
         self.set_obstacles(points, segments)
 
-    def set_obstacles(self, points=None, segments=None) -> None:
-        """Replace the point and segment obstacles (copied); e.g. a moving ball each step."""
+    def set_obstacles(self, points=None, segments=None, point_velocities=None) -> None:
+        """Replace the point and segment obstacles (copied); e.g. a moving ball each step.
+
+        ``point_velocities`` (k, 2) m/s, the measured velocities of the point obstacles, makes
+        (3.6) track a moving obstacle: sigma = |p_i - p_o| moves by r_i^T (v_i - v_o), so a row
+        whose obstacle is point o adds r_i^T v_o to its desired-value derivative (and, with
+        ``braking``, approaches are judged on the relative velocity). None: static points.
+        """
         self._points = as_points(points)
         self._segments = as_segments(segments)
         self._statics = None  # built on first use by a large team (see _closest_grid)
+        if point_velocities is None:
+            self._point_vel = None
+        else:
+            pv = as_points(point_velocities)
+            if pv.shape != self._points.shape:
+                raise InvalidInput(f"point_velocities: expected shape {self._points.shape} (one per "
+                                   f"point obstacle), got {pv.shape}")
+            self._point_vel = pv if np.any(pv) else None
 
     @property
     def points(self) -> np.ndarray:
@@ -543,8 +631,13 @@ class ObstacleAvoidance(Task):
         return self._segments.copy()
 
     def closest(self, p) -> ClosestObstacles:
-        """Each vehicle's closest obstacle (robots searched within the activation range)."""
-        return _closest(as_positions(p), self._points, self._segments, self.avoid_robots,
+        """Each vehicle's closest obstacle (robots searched within the activation range); with
+        ``rank`` k, its (k+1)-th closest."""
+        p = as_positions(p)
+        if self.rank:
+            return _kth_closest(p, self._points, self._segments, self.avoid_robots,
+                                self.robot_activation_range, np.inf, self.rank)
+        return _closest(p, self._points, self._segments, self.avoid_robots,
                         self.robot_activation_range)
 
     def active(self, p) -> np.ndarray:
@@ -554,8 +647,12 @@ class ObstacleAvoidance(Task):
     def _prepare(self, p):
         if self._statics is None and p.shape[0] >= _GRID_MIN:
             self._statics = _Statics(self._points, self._segments)
-        c = _closest(p, self._points, self._segments, self.avoid_robots, self.robot_activation_range,
-                     self.activation_range, self._statics)
+        if self.rank:
+            c = _kth_closest(p, self._points, self._segments, self.avoid_robots,
+                             self.robot_activation_range, self.activation_range, self.rank)
+        else:
+            c = _closest(p, self._points, self._segments, self.avoid_robots,
+                         self.robot_activation_range, self.activation_range, self._statics)
         n = p.shape[0]
         active = np.flatnonzero(c.dist < np.inf)
         dist = c.dist[active]
@@ -573,15 +670,54 @@ class ObstacleAvoidance(Task):
         s2 = rx * rx
         s2 += ry * ry
         inv = self._inv_sq(s2)
-        return _ObstacleState(n, c, active, dist, r, inv)
+        ff = None
+        if self._point_vel is not None:
+            moving = c.kind[active] == KIND_POINT
+            if moving.any():
+                ff = np.zeros(active.size)
+                vo = self._point_vel[c.index[active[moving]]]
+                ff[moving] = rx[moving] * vo[:, 0] + ry[moving] * vo[:, 1]
+        return _ObstacleState(n, c, active, dist, r, inv, ff)
+
+    def _safe(self, state):
+        """d of every active row: a scalar, or per row by the kind of its obstacle."""
+        if self.robot_safe_distance == self.safe_distance:
+            return self.safe_distance  # broadcast by the error sigma_d - sigma
+        robot = state.closest.kind[state.active] == KIND_ROBOT
+        return np.where(robot, self.robot_safe_distance, self.safe_distance)
 
     def _sigma_d(self, sigma_d, m, state):
         if sigma_d is None:
-            if self.robot_safe_distance == self.safe_distance:
-                return self.safe_distance  # broadcast by the error sigma_d - sigma
-            robot = state.closest.kind[state.active] == KIND_ROBOT
-            return np.where(robot, self.robot_safe_distance, self.safe_distance)
+            d = self._safe(state)
+            return np.maximum(state.dist, d) if self.braking else d
         return as_vector(sigma_d, m, "sigma_d", allow_scalar=True)
+
+    def _velocity(self, state, sigma_d, sigma_d_dot):
+        if state.ff is not None:
+            m = state.active.size
+            sigma_d_dot = state.ff if sigma_d_dot is None else (
+                as_vector(sigma_d_dot, m, "sigma_d_dot", allow_scalar=True) + state.ff)
+        return super()._velocity(state, sigma_d, sigma_d_dot)
+
+    def _gate(self, state, sigma_d, v_lower):
+        m = state.active.size
+        if not m:
+            return state, sigma_d
+        keep = state.dist < self._safe(state)  # inside d: push out
+        # approaching: the row's distance shrinks under the lower levels' velocity
+        rate = -state.ff if state.ff is not None else np.zeros(m)
+        if v_lower is not None:
+            va = np.asarray(v_lower, dtype=np.float64)[state.active]
+            rate = rate + va[:, 0] * state.r[:, 0] + va[:, 1] * state.r[:, 1]
+        keep |= rate < 0
+        if keep.all():
+            return state, sigma_d
+        if sigma_d is not None and np.ndim(sigma_d) == 1:
+            sigma_d = as_vector(sigma_d, m, "sigma_d", allow_scalar=True)[keep]
+        gated = _ObstacleState(state.n, state.closest, state.active[keep], state.dist[keep],
+                               state.r[keep], state.inv[keep],
+                               None if state.ff is None else state.ff[keep])
+        return gated, sigma_d
 
     @staticmethod
     def _n(s):
@@ -643,4 +779,5 @@ class ObstacleAvoidance(Task):
     def __repr__(self) -> str:
         return (f"ObstacleAvoidance(points={self._points.shape[0]}, segments={self._segments.shape[0]}, "
                 f"safe_distance={self.safe_distance}, activation_range={self.activation_range}, "
-                f"avoid_robots={self.avoid_robots}, gain={self._gain!r})")
+                f"avoid_robots={self.avoid_robots}, gain={self._gain!r}, rank={self.rank}, "
+                f"braking={self.braking})")

@@ -65,6 +65,8 @@ class Task:
     scalar_sigma_ok = False
     #: True for tasks whose rows each belong to one vehicle (layered baseline selects per vehicle)
     per_vehicle = False
+    #: True for tasks whose rows depend on the velocity of the lower-priority levels (see ``_gate``)
+    gated = False
 
     def __init__(self, gain=1.0, *, damping_eps: float = DAMPING_EPS, damping_max: float = DAMPING_MAX):
         self.gain = gain
@@ -95,6 +97,12 @@ class Task:
                 f"m = {e.shape[0]} here; use a scalar gain or an ({e.shape[0]}, {e.shape[0]}) matrix"
             )
         return g @ e
+
+    def _gate(self, state, sigma_d, v_lower):
+        """For ``gated`` tasks: the state (and ``sigma_d``) restricted to the rows that act given
+        ``v_lower`` (n, 2), the velocity the lower-priority levels compose, or None when no
+        composition below is known (layered, motor schema)."""
+        return state, sigma_d
 
     def _prepare_shared(self, p, shared: dict):
         """``_prepare(p)`` for a composition: ``shared`` is a dict that lives for one evaluation of

@@ -6,10 +6,25 @@ Description
     opposite slot; three swaps. The ball crosses the circle during the last swap. All robots
     converge on the centre at each swap: the high-traffic test of the thesis.
 
-Tasks, highest priority first (same as mission 2, identity gains)
-    1. :class:`~nsb_gym.controllers.ObstacleAvoidance` (robots 0.16 m, ball 0.30 m), lambda_o = 1;
+Tasks, highest priority first (as mission 2)
+    1. :class:`~nsb_gym.controllers.ObstacleAvoidance` (robots 0.16 m, ball 0.30 m), lambda_o = 2,
+       as ``obstacle_levels`` = 3 levels: each robot's closest obstacle, then its second and
+       third closest (thesis 4.1.7: simultaneous obstacles get priorities by distance, closest
+       first), with braking rows (robots inside 0.30 m, the ball inside 0.50 m) and the ball's
+       measured velocity fed forward;
     2. :class:`~nsb_gym.controllers.Barycenter`, sigma_b,d = [1.10, 1.10] m, Lambda_b = I2;
     3. :class:`~nsb_gym.controllers.RigidFormation`, the slots of a regular polygon, Lambda_f = I.
+
+Obstacle supervisor (our choice; the thesis reports the swaps "avoiding collision among the
+robots and with the obstacle" but not how its supervisor got there). With the literal rule (one
+closest obstacle per robot, active only inside d, lambda_o = 1: ``obstacle_levels=1,
+braking=False, activation_range=0.16, ball_activation_range=0.30, ball_feedforward=False,
+gain_obstacle=1.0``) six robots converging on the centre touch 17-59 times per episode in the
+ideal variant: the closest obstacle stops a robot only once inside d, while nothing stops it
+entering the safety circle of the second closest, and the pushed ball is faster than a
+lambda_o = 1 push-out. The defaults gave no contact in 48 seeds (0-47) and the three swaps in 41
+of them within 100 s; the others stall in the symmetric local minimum of 4.1.7, which the
+thesis says measurement noise resolves (the "hard" variant does: 16 of 16 seeds).
 
 The thesis does not give the radius: we use 0.40 m (a 6-robot circle with 0.40 m between
 neighbours, clear of the 0.16 m safety distance, fitting the 2 m arena). Swap threshold: formation
@@ -53,9 +68,13 @@ class CircularFormationConfig(GroundConfig):
     n_swaps: int = 3
     swap_threshold: float = 0.05  # m, formation error norm that triggers the next swap
     safe_distance: float = 0.16  # m between robots
-    activation_range: float = 0.16  # m, robot rows become active (and start braking) below this
+    activation_range: float = 0.30  # m, robot rows become active (and start braking) below this
     ball_safe_distance: float = 0.30  # m from the ball
-    gain_obstacle: float = 1.0
+    ball_activation_range: float = 0.50  # m, ball rows become active below this
+    obstacle_levels: int = 3  # obstacle priority levels per robot: closest, second closest, ...
+    braking: bool = True  # rows between d and the activation range hold the distance when approaching
+    ball_feedforward: bool = True  # the ball's measured velocity enters the ball rows (3.6)
+    gain_obstacle: float = 2.0
     gain_barycenter: float = 1.0
     gain_formation: float = 1.0
     ball_speed: float = 0.15  # m/s
@@ -76,10 +95,15 @@ class CircularFormationScenario(Scenario):
 
     def __init__(self, cfg):
         super().__init__(cfg)
-        self.obstacle = ObstacleAvoidance(safe_distance=cfg.ball_safe_distance,
-                                          robot_safe_distance=cfg.safe_distance,
-                                          robot_activation_range=cfg.activation_range,
-                                          gain=cfg.gain_obstacle)
+        if not (isinstance(cfg.obstacle_levels, (int, np.integer)) and cfg.obstacle_levels >= 1):
+            raise ValueError(f"obstacle_levels: expected an integer >= 1, got {cfg.obstacle_levels!r}")
+        self.obstacles = [ObstacleAvoidance(safe_distance=cfg.ball_safe_distance,
+                                            activation_range=cfg.ball_activation_range,
+                                            robot_safe_distance=cfg.safe_distance,
+                                            robot_activation_range=cfg.activation_range,
+                                            gain=cfg.gain_obstacle, rank=k, braking=cfg.braking)
+                          for k in range(cfg.obstacle_levels)]
+        self.obstacle = self.obstacles[0]  # the closest obstacle: the violation metric reads it
         self.barycenter = Barycenter(gain=cfg.gain_barycenter)
         self.formation = RigidFormation(gain=cfg.gain_formation)
         self.sigma_b = np.asarray(cfg.barycenter, float)
@@ -121,13 +145,17 @@ class CircularFormationScenario(Scenario):
 
     def _update_obstacles(self, snap):
         if snap.ball is not self._ball_seen:
-            self.obstacle.set_obstacles(points=snap.ball[None])
+            vel = None
+            if self.cfg.ball_feedforward and snap.ball_velocity is not None:
+                vel = snap.ball_velocity[None]
+            for task in self.obstacles:
+                task.set_obstacles(points=snap.ball[None], point_velocities=vel)
             self._ball_seen = snap.ball
 
     def stack(self, snap):
         self._update_obstacles(snap)
-        return [(self.obstacle, None), (self.barycenter, self.sigma_b),
-                (self.formation, self.assignment().reshape(-1))]
+        return [(task, None) for task in self.obstacles] + [
+            (self.barycenter, self.sigma_b), (self.formation, self.assignment().reshape(-1))]
 
     def _e(self, snap):
         return self.per_snapshot(snap, self._errors_of, self.swaps)
