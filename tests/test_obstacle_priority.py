@@ -8,6 +8,7 @@ from conftest import fd_jacobian
 
 from nsb_gym.controllers import (
     Barycenter,
+    InvalidInput,
     ObstacleAvoidance,
     RigidFormation,
     TaskDefinitionError,
@@ -137,3 +138,29 @@ def test_braking_off_is_the_thesis_task_bit_for_bit():
 def test_bad_rank_is_a_clear_error(rank):
     with pytest.raises(TaskDefinitionError, match="rank"):
         ObstacleAvoidance(rank=rank)
+
+
+def test_moving_point_obstacle_is_fed_forward():
+    p = np.array([[0.0, 0.0], [3.0, 3.0]])
+    v_ball = np.array([[0.15, 0.0]])  # the ball at x = -0.4 rolls towards robot 0
+    task = ObstacleAvoidance(points=[[-0.4, 0.0]], safe_distance=0.3, activation_range=0.5,
+                             avoid_robots=False, braking=True)
+    task.set_obstacles(points=[[-0.4, 0.0]], point_velocities=v_ball)
+    # a held row retreats at the ball's approach speed: the distance stays constant
+    np.testing.assert_allclose(task.velocity(p, None)[0], [0.15, 0.0], atol=1e-15)
+    # in compose the row acts although the robot itself does not move (the ball approaches)
+    v = compose(p, [(task, None), (Barycenter(), p.mean(0))])
+    np.testing.assert_allclose(v[0], [0.15, 0.0], atol=1e-15)
+    # static again: the held row has zero velocity and, unapproached, drops out of compose
+    task.set_obstacles(points=[[-0.4, 0.0]])
+    np.testing.assert_allclose(task.velocity(p, None), 0.0, atol=1e-15)
+    np.testing.assert_array_equal(compose(p, [(task, None), (Barycenter(), p.mean(0))]),
+                                  np.zeros((2, 2)))
+
+
+def test_point_velocities_must_match_the_points():
+    task = ObstacleAvoidance(points=[[0.0, 0.0], [1.0, 1.0]])
+    with pytest.raises(InvalidInput, match="point_velocities"):
+        task.set_obstacles(points=[[0.0, 0.0], [1.0, 1.0]], point_velocities=[[0.1, 0.0]])
+    with pytest.raises(InvalidInput, match="point_velocities|points"):
+        task.set_obstacles(points=[[0.0, 0.0]], point_velocities=[[np.nan, 0.0]])

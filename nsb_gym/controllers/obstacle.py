@@ -12,6 +12,16 @@ The task is active for a vehicle iff its closest-obstacle distance is below ``ac
 task dimension ``m`` changes with the geometry and may be 0 (value shape (0,), zero velocity,
 identity projector).
 
+Several obstacles at once (options, off by default). Thesis 4.1.7: "a priority among their
+avoidance should be defined; a reasonable choice is to assign the currently closest obstacle the
+highest priority". ``rank=k`` makes the task take each vehicle's (k+1)-th closest obstacle, so
+stacking the tasks of rank 0, 1, 2 gives the next obstacles the next priorities.
+``braking=True`` turns the band between d and R into a braking zone: a row there holds its
+distance (sigma_d = sigma) and, inside :func:`~nsb_gym.controllers.compose`, exists only while
+the velocity composed by the lower levels would shrink the distance, so it never pulls in and
+never blocks a robot that leaves. ``set_obstacles(..., point_velocities=)`` feeds a moving
+point's measured velocity forward: the row's desired-value derivative gets r_i^T v_o (3.6).
+
 Ownership of robot-robot rows. As in the thesis' decentralized implementation, vehicle i commands
 only itself: when its closest obstacle is robot j, the position of j enters vehicle i's task as a
 measured obstacle point. :meth:`ObstacleAvoidance.jacobian` is therefore the derivative with the
