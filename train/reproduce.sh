@@ -7,7 +7,7 @@
 set -euo pipefail
 PY=${PY:-python}
 STEPS=${STEPS:-2000000}       # agent steps per run (robots x env steps)
-EPISODES=${EPISODES:-10}
+EPISODES=${EPISODES:-30}
 export SDL_VIDEODRIVER=dummy MPLBACKEND=Agg
 COMMON="--variant hard --multiagent --n-envs 2 --n-steps 512 --batch-size 1024 --n-epochs 5
         --learning-rate 1e-4 --gamma 0.98 --clip-range 0.1 --target-kl 0.02 --timesteps $STEPS
