@@ -36,11 +36,8 @@ def test_rank_zero_search_is_the_closest_search(n, seed):
     for rr, sr in ((np.inf, np.inf), (0.3, 0.5), (0.05, 0.1)):
         a = ob._closest(p, pts, segs, True, rr, sr)
         b = ob._kth_closest(p, pts, segs, True, rr, sr, 0)
-        # same obstacle; the distance may differ in the last bit (hypot vs sqrt of a sum)
-        np.testing.assert_array_equal(a.kind, b.kind)
-        np.testing.assert_array_equal(a.index, b.index)
-        np.testing.assert_allclose(a.dist, b.dist, rtol=1e-14, atol=0)
-        np.testing.assert_allclose(a.point, b.point, rtol=1e-14, atol=1e-15)
+        for field in ("dist", "point", "kind", "index"):  # the same arithmetic: bit for bit
+            np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
 
 
 @pytest.mark.parametrize("n", [3, 9, 120])
@@ -164,3 +161,23 @@ def test_point_velocities_must_match_the_points():
         task.set_obstacles(points=[[0.0, 0.0], [1.0, 1.0]], point_velocities=[[0.1, 0.0]])
     with pytest.raises(InvalidInput, match="point_velocities|points"):
         task.set_obstacles(points=[[0.0, 0.0]], point_velocities=[[np.nan, 0.0]])
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_scalar_and_array_kth_searches_agree_bit_for_bit(seed, monkeypatch):
+    rng = np.random.default_rng(seed)
+    for trial in range(300):
+        n = int(rng.integers(1, 9))
+        p, pts, segs = _scene(rng, n, int(rng.integers(0, 4)), int(rng.integers(0, 3)))
+        if trial % 5 == 0 and n > 1:
+            p[1] = p[0]  # coincident robots: ties
+        if trial % 7 == 0 and segs.shape[0]:
+            segs[0, 1] = segs[0, 0]  # a zero-length segment
+        k = int(rng.integers(0, 3))
+        rr, sr = ((np.inf, np.inf), (0.3, 0.5))[trial % 2]
+        a = ob._kth_closest_scalar(p, pts, segs, True, rr, sr, k)
+        with monkeypatch.context() as m:
+            m.setattr(ob, "_SCALAR_MAX_ROBOTS", 0)  # force the array search
+            b = ob._kth_closest(p, pts, segs, True, rr, sr, k)
+        for field in ("dist", "point", "kind", "index"):
+            np.testing.assert_array_equal(getattr(a, field), getattr(b, field))

@@ -190,33 +190,45 @@ def _ragged(lo, cnt):
     return np.arange(total) + np.repeat(lo - first, cnt), first, total
 
 
-def _nearest_in_runs(i, xs, ys, xp, yp, op, first, width):
-    """Nearest other robot of the robots at sorted positions ``i`` (coordinates ``xs``, ``ys``)
-    among their three runs of the sorted robots, read as a padded (3 width, m) table: run 0
-    (column cx - 1) backwards from its last entry ``first[0]``, runs 1 (the robot's own column,
-    stepping over the robot itself) and 2 (cx + 1) forwards from ``first[1]``, ``first[2]``.
-    Entries past a run are other real robots, which cannot change the nearest robot within range,
-    or the far-away sentinels at the end of ``xp``, ``yp`` (also reached by negative indices); the
-    robot itself only appears in its own run. Returns the squared distance (the dense search's
-    arithmetic) and the lowest original index (``op``) among exact ties."""
-    m = xs.shape[0]
-    jj = first + (np.arange(width)[:, None, None] * _RUN_STEP)  # (width, 3, m)
+def _nearest_in_runs(i, zs, zp, op, first, width, reach):
+    """Nearest other robot of the robots at sorted positions ``i`` (positions ``zs`` as complex
+    numbers) among their three runs of the sorted robots, read as a padded (3 width, m) table:
+    run 0 (column cx - 1) backwards from its last entry ``first[0]``, runs 1 (the robot's own
+    column, stepping over the robot itself) and 2 (cx + 1) forwards from ``first[1]``,
+    ``first[2]``. Entries past a run are other real robots, which cannot change the nearest robot
+    within range, or the far-away sentinels at the end of ``zp`` (also reached by negative
+    indices); the robot itself only appears in its own run. Returns the distance (the dense
+    search's arithmetic) and, for distances below ``reach``, the lowest original index (``op``)
+    among exact ties (beyond ``reach`` the index is arbitrary)."""
+    m = zs.shape[0]
+    jj = first + _run_steps(width)  # (width, 3, m)
     own = jj[:, 1]
     own += own >= i  # from the robot itself on, read one entry further
     jj = jj.reshape(3 * width, m)
-    d2 = xp[jj]
-    d2 -= xs
-    d2 *= d2
-    dy = yp[jj]
-    dy -= ys
-    dy *= dy
-    d2 += dy
+    e = zp[jj]
+    e -= zs
+    d2 = e.real * e.real
+    d2 += e.imag * e.imag
     mn = d2.min(axis=0)
-    jr = np.where(d2 == mn, op[jj], op.shape[0]).min(axis=0)
-    return mn, jr
+    d = np.sqrt(mn)
+    near = d < reach
+    # usually the nearest robot within reach is a single table entry: read its index directly
+    hit = d2 == np.where(near, mn, np.nan)
+    if np.count_nonzero(hit) == np.count_nonzero(near):
+        return d, op[(hit * jj).sum(axis=0)]
+    return d, np.where(d2 == mn, op[jj], op.shape[0]).min(axis=0)
 
 
 _RUN_STEP = np.array([[-1], [1], [1]])  # run 0 is read backwards
+_RUN_STEPS = {}
+
+
+def _run_steps(width):
+    """(width, 3, 1) offsets of the table entries from the start of each run."""
+    steps = _RUN_STEPS.get(width)
+    if steps is None:
+        steps = _RUN_STEPS[width] = np.arange(width)[:, None, None] * _RUN_STEP
+    return steps
 
 
 def _closest_grid(p, st, avoid_robots, robot_range, static_range):
@@ -278,25 +290,24 @@ def _closest_grid(p, st, avoid_robots, robot_range, static_range):
         wide = np.flatnonzero(longest > narrow) if narrow < width else None
         if 3 * narrow * n + (0 if wide is None else 3 * width * wide.size) > _GRID_BUDGET * n:
             return None
-        xp, yp = np.empty(n + width), np.empty(n + width)  # sorted coordinates, then sentinels
-        xp[:n], xp[n:], yp[:n], yp[n:] = zs.real, np.inf, zs.imag, np.inf
-        xs, ys = xp[:n], yp[:n]
+        zp = np.empty(n + width, dtype=np.complex128)  # sorted positions, then sentinels
+        zp[:n], zp[n:] = zs, complex(np.inf, np.inf)
         op = np.empty(n + width, dtype=np.intp)
         op[:n], op[n:] = order, n
         first = g[[1, 2, 4]]  # last entry of run 0, first entries of runs 1 and 2
         first[0] -= 1
+        reach = float(robot_range)
         if n <= _GRID_CHUNK:
-            mn, jr = _nearest_in_runs(np.arange(n), xs, ys, xp, yp, op, first, narrow)
+            dr, jr = _nearest_in_runs(np.arange(n), zs, zp, op, first, narrow, reach)
         else:
-            mn, jr = np.empty(n), np.empty(n, dtype=np.intp)
+            dr, jr = np.empty(n), np.empty(n, dtype=np.intp)
             for a in range(0, n, _GRID_CHUNK):  # blocks keep the temporaries small
                 b = min(a + _GRID_CHUNK, n)
-                mn[a:b], jr[a:b] = _nearest_in_runs(np.arange(a, b), xs[a:b], ys[a:b], xp, yp,
-                                                    op, first[:, a:b], narrow)
+                dr[a:b], jr[a:b] = _nearest_in_runs(np.arange(a, b), zs[a:b], zp, op,
+                                                    first[:, a:b], narrow, reach)
         if wide is not None:
-            mn[wide], jr[wide] = _nearest_in_runs(wide, xs[wide], ys[wide], xp, yp, op,
-                                                  first[:, wide], width)
-        dr = np.sqrt(mn)
+            dr[wide], jr[wide] = _nearest_in_runs(wide, zs[wide], zp, op, first[:, wide], width,
+                                                  reach)
 
     # ---- static obstacles: nearest within static_range; ties: points first, then lower index
     dist = np.full(n, np.inf)
@@ -478,22 +489,31 @@ def _closest(p, pts, seg, avoid_robots, robot_range, static_range=np.inf,
     return ClosestObstacles(dist, point, kind, index)
 
 
+def _norms(diff):
+    """|diff| over the last axis as sqrt(dx * dx + dy * dy) (the arithmetic of every search)."""
+    dx, dy = diff[..., 0], diff[..., 1]
+    return np.sqrt(dx * dx + dy * dy)
+
+
 def _kth_closest(p, pts, seg, avoid_robots, robot_range, static_range, k) -> ClosestObstacles:
     """The ``k``-th closest obstacle (0 = closest) of every vehicle among the same candidates as
     :func:`_closest` (statics nearer than ``static_range``, robots nearer than ``robot_range``),
     ties by the same rule (static first, then the lower index). O(n (n + statics)) dense up to
-    ``_DENSE_ROBOTS_MAX`` robots, robots from a k-d tree above."""
+    ``_DENSE_ROBOTS_MAX`` robots, robots from a k-d tree above; the missions' few robots take a
+    loop over Python floats (:func:`_kth_closest_scalar`, the same arithmetic)."""
     n = p.shape[0]
+    if n <= _SCALAR_MAX_ROBOTS and n * (n + pts.shape[0] + 2 * seg.shape[0]) <= _SCALAR_MAX_PAIRS:
+        return _kth_closest_scalar(p, pts, seg, avoid_robots, robot_range, static_range, k)
     ds, qs, kinds, idxs = [], [], [], []
     if pts.shape[0]:
         q = np.broadcast_to(pts[None], (n,) + pts.shape)
-        ds.append(np.hypot(*(p[:, None, :] - q).transpose(2, 0, 1)))
+        ds.append(_norms(p[:, None, :] - q))
         qs.append(q)
         kinds.append(np.full(pts.shape[0], KIND_POINT))
         idxs.append(np.broadcast_to(np.arange(pts.shape[0]), (n, pts.shape[0])))
     if seg.shape[0]:
         q = segment_closest_points(p, seg)
-        ds.append(np.hypot(*(p[:, None, :] - q).transpose(2, 0, 1)))
+        ds.append(_norms(p[:, None, :] - q))
         qs.append(q)
         kinds.append(np.full(seg.shape[0], KIND_SEGMENT))
         idxs.append(np.broadcast_to(np.arange(seg.shape[0]), (n, seg.shape[0])))
@@ -503,7 +523,7 @@ def _kth_closest(p, pts, seg, avoid_robots, robot_range, static_range, k) -> Clo
     if avoid_robots and n > 1:
         if n <= _DENSE_ROBOTS_MAX:
             j = np.broadcast_to(np.arange(n), (n, n))
-            d = np.hypot(*(p[:, None, :] - p[None, :, :]).transpose(2, 0, 1))
+            d = _norms(p[:, None, :] - p[None, :, :])
             np.fill_diagonal(d, np.inf)
         else:
             from scipy.spatial import cKDTree
@@ -532,6 +552,48 @@ def _kth_closest(p, pts, seg, avoid_robots, robot_range, static_range, k) -> Clo
             point[hit] = np.concatenate(qs, axis=1)[rows, col][hit]
             kind[hit] = np.concatenate(kinds)[col][hit]
             index[hit] = np.concatenate(idxs, axis=1)[rows, col][hit]
+    return ClosestObstacles(dist, point, kind, index)
+
+
+def _kth_closest_scalar(p, pts, seg, avoid_robots, robot_range, static_range, k):
+    """:func:`_kth_closest` for a few robots and obstacles, as a loop over Python floats."""
+    n = p.shape[0]
+    sqrt = math.sqrt
+    P, Q, S = p.tolist(), pts.tolist(), seg.tolist()
+    dist = np.full(n, np.inf)
+    point = p.copy()
+    kind = np.zeros(n, dtype=np.int64)
+    index = np.full(n, -1, dtype=np.int64)
+    group_kind = (KIND_POINT, KIND_SEGMENT, KIND_ROBOT)
+    for i, (x, y) in enumerate(P):
+        cand = []  # (distance, group, index, x, y): ties go to points, segments, then robots
+        for j, (qx, qy) in enumerate(Q):
+            dx, dy = x - qx, y - qy
+            d = sqrt(dx * dx + dy * dy)
+            if d < static_range:
+                cand.append((d, 0, j, qx, qy))
+        for j, ((ax, ay), (bx, by)) in enumerate(S):
+            abx, aby = bx - ax, by - ay
+            ab2 = abx * abx + aby * aby
+            t = ((x - ax) * abx + (y - ay) * aby) / ab2 if ab2 > 0 else 0.0
+            t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
+            qx, qy = ax + t * abx, ay + t * aby
+            dx, dy = x - qx, y - qy
+            d = sqrt(dx * dx + dy * dy)
+            if d < static_range:
+                cand.append((d, 1, j, qx, qy))
+        if avoid_robots:
+            for j, (qx, qy) in enumerate(P):
+                if j != i:
+                    dx, dy = x - qx, y - qy
+                    d = sqrt(dx * dx + dy * dy)
+                    if d < robot_range:
+                        cand.append((d, 2, j, qx, qy))
+        if len(cand) > k:
+            cand.sort()
+            d, g, j, qx, qy = cand[k]
+            dist[i], kind[i], index[i] = d, group_kind[g], j
+            point[i, 0], point[i, 1] = qx, qy
     return ClosestObstacles(dist, point, kind, index)
 
 
