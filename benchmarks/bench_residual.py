@@ -56,7 +56,7 @@ def bench_projector(repeats):
     print("|---:|---:|---:|---:|---:|---:|")
     for n, m, t, d, s, diff in rows:
         dd = "n/a" if np.isnan(d) else f"{d:.2f}"
-        ss = "n/a" if np.isnan(s) else f"{s:.0f}x"
+        ss = "n/a" if np.isnan(s) else (f"{s:.1f}x" if s < 10 else f"{s:.0f}x")
         df = "n/a" if np.isnan(diff) else f"{diff:.1e}"
         print(f"| {n} | {m} | {t:.3f} | {dd} | {ss} | {df} |")
 
