@@ -107,14 +107,21 @@ class ComposeTerms:
         return tuple(t.error for t in self.levels)
 
 
-def compose(p, stack) -> np.ndarray:
-    """NSB composition (3.7)-(3.8) of ``stack`` at positions ``p``; returns (n, 2) velocities (m/s)."""
+def compose(p, stack, *, _states=None) -> np.ndarray:
+    """NSB composition (3.7)-(3.8) of ``stack`` at positions ``p``; returns (n, 2) velocities (m/s).
+
+    ``_states`` (internal, also on :func:`layered` and :func:`motor_schema`): a dict that receives
+    every task's prepared state at ``p`` (before any gating), keyed by ``id(task)``, so that a
+    caller at the same ``p`` (the residual projector) need not prepare the tasks again.
+    """
     p = as_positions(p)
     levels = _levels(stack)
     v = None
     shared = {}
     for task, sd, sdd in reversed(levels):
         state = task._prepare_shared(p, shared)
+        if _states is not None:
+            _states[id(task)] = state
         if task.gated:
             state, sd = task._gate(state, sd, v)
         vi = task._velocity(state, sd, sdd)[0]
@@ -151,7 +158,7 @@ def compose_terms(p, stack) -> ComposeTerms:
     return ComposeTerms(total, tuple(terms))
 
 
-def layered(p, stack, tolerance: float = 1e-3) -> np.ndarray:
+def layered(p, stack, tolerance: float = 1e-3, *, _states=None) -> np.ndarray:
     """Competitive / layered coordination (3.1.1): per vehicle, only the highest active task acts.
 
     A per-vehicle task (obstacle avoidance, circle, goal) is active for the vehicles whose own row
@@ -166,6 +173,8 @@ def layered(p, stack, tolerance: float = 1e-3) -> np.ndarray:
     shared = {}
     for task, sd, sdd in _levels(stack):
         st = task._prepare_shared(p, shared)
+        if _states is not None:
+            _states[id(task)] = st
         if task.gated:
             st, sd = task._gate(st, sd, None)
         vi, _, e = task._velocity(st, sd, sdd)
@@ -177,7 +186,7 @@ def layered(p, stack, tolerance: float = 1e-3) -> np.ndarray:
     return v
 
 
-def motor_schema(p, stack, weights=None, max_speed=None) -> np.ndarray:
+def motor_schema(p, stack, weights=None, max_speed=None, *, _states=None) -> np.ndarray:
     """Cooperative / motor-schema coordination (3.1.2): ``saturate(sum_i w_i v_i, max_speed)``.
 
     ``weights`` defaults to 1 per level; ``max_speed`` (m/s) None means no saturation.
@@ -191,6 +200,8 @@ def motor_schema(p, stack, weights=None, max_speed=None) -> np.ndarray:
     shared = {}
     for wi, (task, sd, sdd) in zip(w, levels):
         st = task._prepare_shared(p, shared)
+        if _states is not None:
+            _states[id(task)] = st
         if task.gated:
             st, sd = task._gate(st, sd, None)
         v += wi * task._velocity(st, sd, sdd)[0]

@@ -34,7 +34,7 @@ from ._validate import as_positions, as_velocities
 from .errors import InvalidInput
 
 __all__ = ["augmented_jacobian", "augmented_null_project", "null_projector", "NullProjector",
-           "task_parts", "projector_from_parts"]
+           "task_parts", "task_part_of_state", "projector_from_parts"]
 
 _LOCAL_MAX_ROBOTS = 2  # rows touching more robots than this are handled as global rows
 _DENSE_MAX_ROBOTS = 16  # up to this many robots the rows go through one small dense SVD
@@ -70,6 +70,13 @@ def task_parts(p, tasks):
         b = t.null_basis(p)
         out.append(("basis", b) if b is not None else ("rows", t.jacobian_entries(p, exact=True)))
     return out
+
+
+def task_part_of_state(task, p, state):
+    """:func:`task_parts` of one task from a state it already prepared at ``p`` (no new
+    ``_prepare``): the same result."""
+    b = task.null_basis(p)
+    return ("basis", b) if b is not None else ("rows", task._coo(state, True))
 
 
 def projector_from_parts(n, parts, rtol: float = 1e-9, structured=None) -> "NullProjector":

@@ -29,7 +29,7 @@ from gymnasium import spaces
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 from ..controllers import METHODS, saturate
-from ..controllers.projection import projector_from_parts, task_parts
+from ..controllers.projection import projector_from_parts, task_part_of_state, task_parts
 
 __all__ = ["ResidualNSB", "ResidualNSBParallel", "ResidualCore", "PROJECTIONS", "SATURATIONS"]
 
@@ -106,9 +106,13 @@ class ResidualCore:
         if self.project == "none" or snap.positions.shape[0] == 0 or self.levels == 0:
             return [], []
         p = snap.positions
+        cached = getattr(sim, "expert_states", None)  # tasks the expert prepared at this snap
+        states = cached[1] if cached is not None and cached[0] is snap else {}
         active = []
         for entry in self.mission.scenario.stack(snap):
-            pt = task_parts(p, [entry[0]])[0]
+            task = entry[0]
+            st = states.get(id(task))
+            pt = task_parts(p, [task])[0] if st is None else task_part_of_state(task, p, st)
             if pt[0] == "basis" or pt[1][3] > 0:
                 active.append((entry[0], pt))
                 if self.levels is not None and len(active) == self.levels:

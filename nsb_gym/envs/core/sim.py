@@ -156,7 +156,9 @@ class MissionSim:
         snap = self.snap
         if snap.positions.shape[0] == 0:
             return np.zeros((0, 2))
-        v = combine(snap.positions, self.scenario.stack(snap), method)
+        states = {}
+        v = combine(snap.positions, self.scenario.stack(snap), method, _states=states)
+        self.expert_states = (snap, states)  # the tasks prepared at snap (reused by wrappers)
         return _saturate_rows(np.asarray(v, dtype=np.float64), self.cfg.max_speed)
 
     def expert_actions(self, method: str = "nsb") -> np.ndarray:
