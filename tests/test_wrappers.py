@@ -687,3 +687,19 @@ def test_vecenv_ppo_smoke(shared):
         assert act.shape == (vec.num_envs, 2)
     finally:
         torch.set_num_threads(threads)
+
+
+@pytest.mark.parametrize("env_id", ["nsb_gym/RigidFormation-v0", "nsb_gym/CircularFormation-v0",
+                                    "nsb_gym/Escort-v0"])
+def test_projector_reuses_the_expert_states_with_the_same_result(env_id):
+    w = ResidualNSB(gym.make(env_id, variant="hard"), scale=0.3, project="null")
+    w.reset(seed=4)
+    rng = np.random.default_rng(1)
+    sim = w.core.mission.sim
+    for _ in range(40):
+        a = rng.uniform(-1, 1, w.action_space.shape).astype(np.float32)
+        cached = w.action(a)
+        assert sim.expert_states[0] is sim.snap  # the expert's states are for this snapshot
+        sim.expert_states = None  # force the projector to prepare the tasks itself
+        np.testing.assert_array_equal(w.action(a), cached)
+        w.step(a)
