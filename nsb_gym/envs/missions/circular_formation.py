@@ -24,7 +24,8 @@ ideal variant: the closest obstacle stops a robot only once inside d, while noth
 entering the safety circle of the second closest, and the pushed ball is faster than a
 lambda_o = 1 push-out. The defaults gave no contact in 48 seeds (0-47) and the three swaps in 41
 of them within 100 s; the others stall in the symmetric local minimum of 4.1.7, which the
-thesis says measurement noise resolves (the "hard" variant does: 16 of 16 seeds).
+thesis says measurement noise resolves (the "hard" variant: 47 of 48 seeds finish;
+``python benchmarks/fidelity.py --mission circular_formation``).
 
 The thesis does not give the radius: we use 0.40 m (a 6-robot circle with 0.40 m between
 neighbours, clear of the 0.16 m safety distance, fitting the 2 m arena). Swap threshold: formation
