@@ -19,8 +19,8 @@ Obstacle supervisor (our choice; the thesis reports the swaps "avoiding collisio
 robots and with the obstacle" but not how its supervisor got there). With the literal rule (one
 closest obstacle per robot, active only inside d, lambda_o = 1: ``obstacle_levels=1,
 braking=False, activation_range=0.16, ball_activation_range=0.30, ball_feedforward=False,
-gain_obstacle=1.0``) six robots converging on the centre touch 17-59 times per episode in the
-ideal variant: the closest obstacle stops a robot only once inside d, while nothing stops it
+gain_obstacle=1.0``) six robots converging on the centre touch in 42 of 48 seeds of the
+ideal variant (1191 robot-robot contacts in all): the closest obstacle stops a robot only once inside d, while nothing stops it
 entering the safety circle of the second closest, and the pushed ball is faster than a
 lambda_o = 1 push-out. The defaults gave no contact in 48 seeds (0-47) and the three swaps in 41
 of them within 100 s; the others stall in the symmetric local minimum of 4.1.7, which the
