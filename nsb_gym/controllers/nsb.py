@@ -75,6 +75,17 @@ def _levels(stack):
     return out
 
 
+def _level_state(task, p, shared, sigma_d, v_lower, states):
+    """A level's prepared state and ``sigma_d`` for a composition: ``_prepare_shared``, recorded in
+    ``states`` (if given) before gating, then restricted by ``_gate`` for gated tasks."""
+    st = task._prepare_shared(p, shared)
+    if states is not None:
+        states[id(task)] = st
+    if task.gated:
+        st, sigma_d = task._gate(st, sigma_d, v_lower)
+    return st, sigma_d
+
+
 @dataclass(frozen=True)
 class LevelTerm:
     """One priority level of an NSB composition.
@@ -119,11 +130,7 @@ def compose(p, stack, *, _states=None) -> np.ndarray:
     v = None
     shared = {}
     for task, sd, sdd in reversed(levels):
-        state = task._prepare_shared(p, shared)
-        if _states is not None:
-            _states[id(task)] = state
-        if task.gated:
-            state, sd = task._gate(state, sd, v)
+        state, sd = _level_state(task, p, shared, sd, v, _states)
         vi = task._velocity(state, sd, sdd)[0]
         v = vi if v is None else vi + task._null(state, v)
     return v
@@ -141,9 +148,7 @@ def compose_terms(p, stack) -> ComposeTerms:
     # bottom-up, as compose: gated tasks see the velocity composed below them
     own, v = [], None
     for task, sd, sdd in reversed(levels):
-        st = task._prepare_shared(p, shared)
-        if task.gated:
-            st, sd = task._gate(st, sd, v)
+        st, sd = _level_state(task, p, shared, sd, v, None)
         vi, sig, e = task._velocity(st, sd, sdd)
         own.append((st, vi, sig, e))
         v = vi if v is None else vi + task._null(st, v)
@@ -172,11 +177,7 @@ def layered(p, stack, tolerance: float = 1e-3, *, _states=None) -> np.ndarray:
     free = np.ones(n, dtype=bool)
     shared = {}
     for task, sd, sdd in _levels(stack):
-        st = task._prepare_shared(p, shared)
-        if _states is not None:
-            _states[id(task)] = st
-        if task.gated:
-            st, sd = task._gate(st, sd, None)
+        st, sd = _level_state(task, p, shared, sd, None, _states)
         vi, _, e = task._velocity(st, sd, sdd)
         take = free & task._active_vehicles(st, e, tolerance)
         v[take] = vi[take]
@@ -199,11 +200,7 @@ def motor_schema(p, stack, weights=None, max_speed=None, *, _states=None) -> np.
     v = np.zeros_like(p)
     shared = {}
     for wi, (task, sd, sdd) in zip(w, levels):
-        st = task._prepare_shared(p, shared)
-        if _states is not None:
-            _states[id(task)] = st
-        if task.gated:
-            st, sd = task._gate(st, sd, None)
+        st, sd = _level_state(task, p, shared, sd, None, _states)
         v += wi * task._velocity(st, sd, sdd)[0]
     return saturate(v, max_speed)
 
