@@ -559,7 +559,11 @@ def _kth_closest_scalar(p, pts, seg, avoid_robots, robot_range, static_range, k)
     """:func:`_kth_closest` for a few robots and obstacles, as a loop over Python floats."""
     n = p.shape[0]
     sqrt = math.sqrt
-    P, Q, S = p.tolist(), pts.tolist(), seg.tolist()
+    P, Q = p.tolist(), pts.tolist()
+    S = []  # per segment: a, b - a and |b - a|^2
+    for (ax, ay), (bx, by) in seg.tolist():
+        abx, aby = bx - ax, by - ay
+        S.append((ax, ay, abx, aby, abx * abx + aby * aby))
     dist = np.full(n, np.inf)
     point = p.copy()
     kind = np.zeros(n, dtype=np.int64)
@@ -572,9 +576,7 @@ def _kth_closest_scalar(p, pts, seg, avoid_robots, robot_range, static_range, k)
             d = sqrt(dx * dx + dy * dy)
             if d < static_range:
                 cand.append((d, 0, j, qx, qy))
-        for j, ((ax, ay), (bx, by)) in enumerate(S):
-            abx, aby = bx - ax, by - ay
-            ab2 = abx * abx + aby * aby
+        for j, (ax, ay, abx, aby, ab2) in enumerate(S):
             t = ((x - ax) * abx + (y - ay) * aby) / ab2 if ab2 > 0 else 0.0
             t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
             qx, qy = ax + t * abx, ay + t * aby
@@ -705,26 +707,25 @@ class ObstacleAvoidance(Task):
     def closest(self, p) -> ClosestObstacles:
         """Each vehicle's closest obstacle (robots searched within the activation range); with
         ``rank`` k, its (k+1)-th closest."""
-        p = as_positions(p)
+        return self._search(as_positions(p), np.inf)
+
+    def _search(self, p, static_range) -> ClosestObstacles:
+        """The obstacle of ``rank`` of every vehicle: robots within the robot activation range,
+        statics within ``static_range``."""
         if self.rank:
             return _kth_closest(p, self._points, self._segments, self.avoid_robots,
-                                self.robot_activation_range, np.inf, self.rank)
+                                self.robot_activation_range, static_range, self.rank)
+        if self._statics is None and p.shape[0] >= _GRID_MIN:
+            self._statics = _Statics(self._points, self._segments)
         return _closest(p, self._points, self._segments, self.avoid_robots,
-                        self.robot_activation_range)
+                        self.robot_activation_range, static_range, self._statics)
 
     def active(self, p) -> np.ndarray:
         """Indices of the vehicles whose task is active (its rows, in vehicle order)."""
         return self._prepare(as_positions(p)).active
 
     def _prepare(self, p):
-        if self._statics is None and p.shape[0] >= _GRID_MIN:
-            self._statics = _Statics(self._points, self._segments)
-        if self.rank:
-            c = _kth_closest(p, self._points, self._segments, self.avoid_robots,
-                             self.robot_activation_range, self.activation_range, self.rank)
-        else:
-            c = _closest(p, self._points, self._segments, self.avoid_robots,
-                         self.robot_activation_range, self.activation_range, self._statics)
+        c = self._search(p, self.activation_range)
         n = p.shape[0]
         active = np.flatnonzero(c.dist < np.inf)
         dist = c.dist[active]
