@@ -106,7 +106,7 @@ class ResidualCore:
         if self.project == "none" or snap.positions.shape[0] == 0 or self.levels == 0:
             return [], []
         p = snap.positions
-        cached = getattr(sim, "expert_states", None)  # tasks the expert prepared at this snap
+        cached = sim.expert_states  # tasks the expert prepared, if at this snap
         states = cached[1] if cached is not None and cached[0] is snap else {}
         active = []
         for entry in self.mission.scenario.stack(snap):

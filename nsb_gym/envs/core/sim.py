@@ -61,6 +61,7 @@ class MissionSim:
         self.steps = 0
         self._pair_p = self._pair_d2 = None
         self._kd_p = self._kd_k = self._kd = None
+        self.expert_states = None  # (snapshot, {id(task): state}) of the last expert evaluation
 
     # ------------------------------------------------------------------ reset
     def reset(self, rng: np.random.Generator):
@@ -158,7 +159,7 @@ class MissionSim:
             return np.zeros((0, 2))
         states = {}
         v = combine(snap.positions, self.scenario.stack(snap), method, _states=states)
-        self.expert_states = (snap, states)  # the tasks prepared at snap (reused by wrappers)
+        self.expert_states = (snap, states)  # reused by the residual projector at this snap
         return _saturate_rows(np.asarray(v, dtype=np.float64), self.cfg.max_speed)
 
     def expert_actions(self, method: str = "nsb") -> np.ndarray:
