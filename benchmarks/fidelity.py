@@ -21,10 +21,8 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
+from nsb_gym.envs.missions.circular_formation import LITERAL_OBSTACLE_RULE  # noqa: E402
 from nsb_gym.envs.registry import load  # noqa: E402
-
-LITERAL_MISSION3 = dict(obstacle_levels=1, braking=False, activation_range=0.16,
-                        ball_activation_range=0.30, ball_feedforward=False, gain_obstacle=1.0)
 
 
 def run(mission, seed, **kwargs):
@@ -54,14 +52,16 @@ def main(argv=None):
     ap.add_argument("--seeds", type=int, default=48)
     args = ap.parse_args(argv)
     kw = {} if args.variant is None else {"variant": args.variant}
-    check = {"rigid_formation": "formation at 30 s", "circular_formation": "three swaps"}[args.mission]
-    print(f"{args.mission} ({args.variant or 'default variant'}), NSB expert, seeds 0..{args.seeds - 1}\n")
-    print(f"| supervisor | seeds with a contact | contacts robot-robot / obstacle / ball / wall | "
+    checks = {"rigid_formation": "formation at 30 s", "circular_formation": "three swaps"}
+    check = checks[args.mission]
+    variant = args.variant or "default variant"
+    print(f"{args.mission} ({variant}), NSB expert, seeds 0..{args.seeds - 1}\n")
+    print("| supervisor | seeds with a contact | contacts robot-robot / obstacle / ball / wall | "
           f"{check} | success at the end | max barycenter error after 10 s (m) |")
     print("|---|---:|---:|---:|---:|---:|")
     sups = [("default", {})]
     if args.mission == "circular_formation":
-        sups.append(("literal thesis rule", LITERAL_MISSION3))
+        sups.append(("literal thesis rule", LITERAL_OBSTACLE_RULE))
     keys = ("robot_robot", "robot_obstacle", "robot_ball", "robot_wall")
     for name, extra in sups:
         rows = [run(args.mission, s, **kw, **extra) for s in range(args.seeds)]

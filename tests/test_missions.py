@@ -10,6 +10,7 @@ import pytest
 
 from nsb_gym.envs import barycenter_variance_v0, circular_formation_v0, escort_v0, rigid_formation_v0
 from nsb_gym.envs.missions.escort import escort_radius
+from nsb_gym.envs.missions.circular_formation import LITERAL_OBSTACLE_RULE
 
 
 # Two robots closing at the 0.40 m/s saturation cross 2 * 0.40 * 0.1 = 8 cm in one 0.1 s control
@@ -120,9 +121,7 @@ def test_mission3_completes_three_swaps_without_contact(seed):
 def test_mission3_literal_thesis_rule_collides_in_the_centre():
     """The documented reason for the mission's obstacle supervisor: one closest obstacle per
     robot, active only inside d, lambda_o = 1 lets the converging robots touch."""
-    env, log = run(circular_formation_v0, 0, obstacle_levels=1, braking=False,
-                   activation_range=0.16, ball_activation_range=0.30, ball_feedforward=False,
-                   gain_obstacle=1.0)
+    env, log = run(circular_formation_v0, 0, **LITERAL_OBSTACLE_RULE)
     assert env.sim.world.contacts["robot_robot"] > 0
 
 
@@ -172,3 +171,9 @@ def test_nsb_beats_baselines_where_the_thesis_says():
         squeeze[method] = (max(i["task_errors"]["obstacle"] for i in log), log[-1]["collisions"])
     assert squeeze["nsb"][0] < squeeze["motor_schema"][0]
     assert squeeze["nsb"][1] < squeeze["motor_schema"][1]
+
+
+@pytest.mark.parametrize("levels", [0, 1.5, "2"])
+def test_mission3_obstacle_levels_must_be_a_positive_integer(levels):
+    with pytest.raises(ValueError, match="obstacle_levels"):
+        circular_formation_v0.parallel_env(obstacle_levels=levels)

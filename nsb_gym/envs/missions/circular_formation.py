@@ -17,15 +17,14 @@ Tasks, highest priority first (as mission 2)
 
 Obstacle supervisor (our choice; the thesis reports the swaps "avoiding collision among the
 robots and with the obstacle" but not how its supervisor got there). With the literal rule (one
-closest obstacle per robot, active only inside d, lambda_o = 1: ``obstacle_levels=1,
-braking=False, activation_range=0.16, ball_activation_range=0.30, ball_feedforward=False,
-gain_obstacle=1.0``) six robots converging on the centre touch in 42 of 48 seeds of the
-ideal variant (1191 robot-robot contacts in all): the closest obstacle stops a robot only once inside d, while nothing stops it
-entering the safety circle of the second closest, and the pushed ball is faster than a
-lambda_o = 1 push-out. The defaults gave no contact in 48 seeds (0-47) and the three swaps in 41
-of them within 100 s; the others stall in the symmetric local minimum of 4.1.7, which the
-thesis says measurement noise resolves (the "hard" variant: 47 of 48 seeds finish;
-``python benchmarks/fidelity.py --mission circular_formation``).
+closest obstacle per robot, active only inside d, lambda_o = 1: the kwargs
+:data:`LITERAL_OBSTACLE_RULE`) six robots converging on the centre touch in 42 of 48 seeds of
+the ideal variant (1191 robot-robot contacts in all): the closest obstacle stops a robot only
+once inside d, while nothing stops it entering the safety circle of the second closest, and the
+pushed ball is faster than a lambda_o = 1 push-out. The defaults gave no contact in 48 seeds
+(0-47) and the three swaps in 41 of them within 100 s; the others stall in the symmetric local
+minimum of 4.1.7, which the thesis says measurement noise resolves (the "hard" variant: 47 of
+48 seeds finish; ``python benchmarks/fidelity.py --mission circular_formation``).
 
 The thesis does not give the radius: we use 0.40 m (a 6-robot circle with 0.40 m between
 neighbours, clear of the 0.16 m safety distance, fitting the 2 m arena). Swap threshold: formation
@@ -54,7 +53,11 @@ from ..core.config import GroundConfig
 from ..core.geometry import line_offsets, norm, obstacle_violation, polygon_offsets
 from ..core.scenario import Scenario
 
-__all__ = ["CircularFormationConfig", "CircularFormationScenario"]
+__all__ = ["CircularFormationConfig", "CircularFormationScenario", "LITERAL_OBSTACLE_RULE"]
+
+#: constructor kwargs that replace the mission's obstacle supervisor by the thesis' literal rule
+LITERAL_OBSTACLE_RULE = dict(obstacle_levels=1, braking=False, activation_range=0.16,
+                             ball_activation_range=0.30, ball_feedforward=False, gain_obstacle=1.0)
 
 
 @dataclass(frozen=True)
@@ -73,7 +76,7 @@ class CircularFormationConfig(GroundConfig):
     ball_safe_distance: float = 0.30  # m from the ball
     ball_activation_range: float = 0.50  # m, ball rows become active below this
     obstacle_levels: int = 3  # obstacle priority levels per robot: closest, second closest, ...
-    braking: bool = True  # rows between d and the activation range hold the distance when approaching
+    braking: bool = True  # rows between d and the activation range hold it while approaching
     ball_feedforward: bool = True  # the ball's measured velocity enters the ball rows (3.6)
     gain_obstacle: float = 2.0
     gain_barycenter: float = 1.0
@@ -82,6 +85,12 @@ class CircularFormationConfig(GroundConfig):
     ball_push_duration: float = 12.0  # s
     start_line: tuple = ((0.35, 0.35), 0.25)  # first robot (m) and spacing (m), along x
     success_formation: float = 0.05  # m
+
+    def __post_init__(self):
+        super().__post_init__()
+        if not (isinstance(self.obstacle_levels, (int, np.integer)) and self.obstacle_levels >= 1):
+            raise ValueError("obstacle_levels: expected an integer >= 1, "
+                             f"got {self.obstacle_levels!r}")
 
 
 class CircularFormationScenario(Scenario):
@@ -96,8 +105,6 @@ class CircularFormationScenario(Scenario):
 
     def __init__(self, cfg):
         super().__init__(cfg)
-        if not (isinstance(cfg.obstacle_levels, (int, np.integer)) and cfg.obstacle_levels >= 1):
-            raise ValueError(f"obstacle_levels: expected an integer >= 1, got {cfg.obstacle_levels!r}")
         self.obstacles = [ObstacleAvoidance(safe_distance=cfg.ball_safe_distance,
                                             activation_range=cfg.ball_activation_range,
                                             robot_safe_distance=cfg.safe_distance,
