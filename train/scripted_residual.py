@@ -23,7 +23,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
-from nsb_gym.training.evaluate import run_episode  # noqa: E402
+from nsb_gym.training.evaluate import mean_ci95, run_episode  # noqa: E402
 
 ENV = "nsb_gym/RigidFormation-v0"
 EF = slice(9, 11)  # own formation error in the agent observation (see the mission docstring)
@@ -48,16 +48,6 @@ class Rule:
             side = np.c_[-ef[:, 1], ef[:, 0]] / np.maximum(nrm, 1e-9)
             a = self.k * side * np.minimum(nrm / 0.1, 1.0)
         return np.clip(a, -1.0, 1.0).astype(np.float32)
-
-
-def _ci(x):
-    from scipy import stats
-
-    x = np.asarray(x, float)
-    x = x[np.isfinite(x)]
-    if x.size < 2:
-        return float(np.mean(x)) if x.size else float("nan"), float("nan")
-    return float(x.mean()), float(stats.t.ppf(0.975, x.size - 1) * x.std(ddof=1) / np.sqrt(x.size))
 
 
 def main(argv=None):
@@ -86,11 +76,11 @@ def main(argv=None):
         cells = [label]
         for k in keys:
             x = [m[k] for m in ms]
-            mean, half = _ci(x)
+            mean, half, _ = mean_ci95(x)
             cells.append(f"{mean:.4g} ± {half:.2g}")
             if k != "final_formation":
                 d = [a[k] - b[k] for a, b in zip(ms, base)]
-                mean, half = _ci(d)
+                mean, half, _ = mean_ci95(d)
                 cells.append(f"{mean:+.3g} ± {half:.2g}")
         print("| " + " | ".join(cells) + " |", flush=True)
 

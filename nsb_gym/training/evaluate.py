@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["build_parser", "evaluate", "main", "run_episode", "EXPERTS"]
+__all__ = ["build_parser", "evaluate", "main", "run_episode", "mean_ci95", "EXPERTS"]
 
 EXPERTS = ("nsb", "layered", "motor_schema")
 
@@ -159,7 +159,9 @@ def run_episode(method, spec, seed, policy=None, render=False, record_every=2, m
 
 
 # ---------------------------------------------------------------------- aggregation
-def _ci(x):
+def mean_ci95(x):
+    """Mean, Student t 95 % half-width and count of the finite values of ``x`` (NaN half-width
+    for fewer than two values)."""
     from scipy import stats
 
     x = np.asarray([v for v in x if np.isfinite(v)], float)
@@ -181,7 +183,7 @@ def aggregate(rows) -> list:
         rs = [r for r in rows if r["method"] == m]
         d = {"method": m, "episodes": len(rs), "success_rate": float(np.mean([r["success"] for r in rs]))}
         for k in keys:
-            mean, half, cnt = _ci([r[k] for r in rs])
+            mean, half, cnt = mean_ci95([r[k] for r in rs])
             d[f"{k}_mean"], d[f"{k}_ci95"] = mean, half
             if k == "time_to_success":
                 d["n_success"] = cnt
@@ -189,7 +191,7 @@ def aggregate(rows) -> list:
             # paired differences against NSB on the same seeds (return: higher is better)
             for k in ("return", "time_to_success"):
                 diff = [r[k] - ref[r["seed"]][k] for r in rs if r["seed"] in ref]
-                d[f"{k}_vs_nsb_mean"], d[f"{k}_vs_nsb_ci95"], _ = _ci(diff)
+                d[f"{k}_vs_nsb_mean"], d[f"{k}_vs_nsb_ci95"], _ = mean_ci95(diff)
         out.append(d)
     return out
 
