@@ -177,11 +177,6 @@ class World:
         ball = (rec[b, _SP0:_SP0 + 2].copy(), rec[b, _SV0:_SV0 + 2].copy()) if b >= 0 else (None, None)
         return r[:, _SP0:_SP0 + 2].copy(), r[:, _SA0].copy(), r[:, _SV0:_SV0 + 2].copy(), ball
 
-    def step(self, velocities, omegas, ball_velocity=None):
-        """One physics step with the live robots' velocities (n_alive, 2) m/s and angular rates
-        (n_alive,) rad/s imposed; ``ball_velocity`` (2,) m/s overrides the ball's if given."""
-        self.run(np.asarray(velocities, float)[None], np.asarray(omegas, float)[None], [ball_velocity])
-
     def _buffers(self, k):
         """(k, records, 3) velocity records and one batch buffer exported on each record block,
         kept while the set of bodies is unchanged."""
