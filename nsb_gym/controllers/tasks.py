@@ -526,13 +526,9 @@ class Circle(Task):
 
 
 def _cycled(a: np.ndarray, shift: int) -> np.ndarray:
-    """``np.roll(a, shift, axis=0)`` for shift = +1 or -1 (without roll's Python overhead)."""
-    out = np.empty_like(a)
-    if shift == 1:
-        out[0], out[1:] = a[-1], a[:-1]
-    else:
-        out[-1], out[:-1] = a[0], a[1:]
-    return out
+    """``np.roll(a, shift, axis=0)`` for shift = +1 or -1, a copy (without roll's Python
+    overhead); the environments use it too (``envs.core.geometry.roll_rows``)."""
+    return np.concatenate((a[-1:], a[:-1]) if shift == 1 else (a[1:], a[:1]))
 
 
 class _PerimeterState:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ...controllers.obstacle import KIND_ROBOT
+from ...controllers.tasks import _cycled as roll_rows  # np.roll(a, +-1, axis=0), cheaper
 
 __all__ = ["sample_positions", "line_offsets", "polygon_offsets", "obstacle_violation", "norm",
            "roll_rows"]
@@ -15,11 +16,6 @@ def norm(x: np.ndarray) -> float:
     ``x . x`` over the flattened array) without its dispatch overhead (small arrays, hot loop)."""
     x = x.ravel(order="K")
     return float(np.sqrt(x.dot(x)))
-
-
-def roll_rows(a: np.ndarray, shift: int) -> np.ndarray:
-    """``np.roll(a, shift, axis=0)`` for ``shift`` in {-1, 1} (a copy in a new order)."""
-    return np.concatenate((a[-1:], a[:-1]) if shift == 1 else (a[1:], a[:1]))
 
 
 def sample_positions(rng: np.random.Generator, n: int, box, min_dist: float, avoid=None,
