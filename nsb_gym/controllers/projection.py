@@ -65,18 +65,17 @@ def task_parts(p, tasks):
     """Per task, what the projector needs: ``("basis", B)`` or ``("rows", entries)``; a task is
     active (constrains anything) iff it has a basis or at least one row. One ``_prepare`` each."""
     p = as_positions(p)
-    out = []
-    for t in tasks:
-        b = t.null_basis(p)
-        out.append(("basis", b) if b is not None else ("rows", t.jacobian_entries(p, exact=True)))
-    return out
+    return [task_part_of_state(t, p) for t in tasks]
 
 
-def task_part_of_state(task, p, state):
-    """:func:`task_parts` of one task from a state it already prepared at ``p`` (no new
-    ``_prepare``): the same result."""
+def task_part_of_state(task, p, state=None):
+    """:func:`task_parts` of one task, from ``state`` if it already prepared one at ``p`` (no
+    second ``_prepare``; the same result), else preparing it (basis tasks need no state)."""
     b = task.null_basis(p)
-    return ("basis", b) if b is not None else ("rows", task._coo(state, True))
+    if b is not None:
+        return ("basis", b)
+    rows = task.jacobian_entries(p, exact=True) if state is None else task._coo(state, True)
+    return ("rows", rows)
 
 
 def projector_from_parts(n, parts, rtol: float = 1e-9, structured=None) -> "NullProjector":

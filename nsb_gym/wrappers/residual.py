@@ -29,7 +29,7 @@ from gymnasium import spaces
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 from ..controllers import METHODS, saturate
-from ..controllers.projection import projector_from_parts, task_part_of_state, task_parts
+from ..controllers.projection import projector_from_parts, task_part_of_state
 
 __all__ = ["ResidualNSB", "ResidualNSBParallel", "ResidualCore", "PROJECTIONS", "SATURATIONS"]
 
@@ -111,8 +111,7 @@ class ResidualCore:
         active = []
         for entry in self.mission.scenario.stack(snap):
             task = entry[0]
-            st = states.get(id(task))
-            pt = task_parts(p, [task])[0] if st is None else task_part_of_state(task, p, st)
+            pt = task_part_of_state(task, p, states.get(id(task)))
             if pt[0] == "basis" or pt[1][3] > 0:
                 active.append((entry[0], pt))
                 if self.levels is not None and len(active) == self.levels:
