@@ -4,8 +4,10 @@ For each mission variant: seeds with any contact (robot-robot, robot-obstacle, r
 robot-wall), the mission's success flag at the end, and mission-specific checks:
 
 * rigid_formation: formation held at t = 30 s (thesis: reached in about 20 s);
-* circular_formation: the three swaps done; also the literal thesis obstacle rule (one closest
-  obstacle per robot, active only inside d, lambda_o = 1) beside the mission's default supervisor.
+* circular_formation: the three swaps done.
+
+Each mission's default obstacle supervisor is printed beside the thesis' literal rule (one closest
+obstacle per robot, active only inside d; the mission's ``LITERAL_OBSTACLE_RULE`` kwargs).
 
     python benchmarks/fidelity.py --mission circular_formation --seeds 48 [--variant hard]
     python benchmarks/fidelity.py --mission rigid_formation --variant static_obstacles --seeds 48
@@ -21,7 +23,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
-from nsb_gym.envs.missions.circular_formation import LITERAL_OBSTACLE_RULE  # noqa: E402
+from nsb_gym.envs.missions import circular_formation, rigid_formation  # noqa: E402
 from nsb_gym.envs.registry import load  # noqa: E402
 
 
@@ -59,9 +61,9 @@ def main(argv=None):
     print("| supervisor | seeds with a contact | contacts robot-robot / obstacle / ball / wall | "
           f"{check} | success at the end | max barycenter error after 10 s (m) |")
     print("|---|---:|---:|---:|---:|---:|")
-    sups = [("default", {})]
-    if args.mission == "circular_formation":
-        sups.append(("literal thesis rule", LITERAL_OBSTACLE_RULE))
+    literal = {"rigid_formation": rigid_formation.LITERAL_OBSTACLE_RULE,
+               "circular_formation": circular_formation.LITERAL_OBSTACLE_RULE}[args.mission]
+    sups = [("default", {}), ("literal thesis rule", literal)]
     keys = ("robot_robot", "robot_obstacle", "robot_ball", "robot_wall")
     for name, extra in sups:
         rows = [run(args.mission, s, **kw, **extra) for s in range(args.seeds)]

@@ -10,7 +10,9 @@ agent's own formation error e_f, m) fed through :class:`~nsb_gym.wrappers.Residu
 
 The rules are not learned: they bound what a simple learned correction could gain, for reading
 the PPO results. ``python train/scripted_residual.py --episodes 20`` prints a markdown table
-(mean and 95 % interval of the paired differences to NSB).
+(mean and 95 % interval of the paired differences to NSB). Like the PPO results it reads, it runs
+on the thesis' literal obstacle rule (``--supervisor literal``, the default here); ``--supervisor
+default`` uses the mission's two braking levels instead.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
+from nsb_gym.envs.missions.rigid_formation import LITERAL_OBSTACLE_RULE  # noqa: E402
 from nsb_gym.training.evaluate import mean_ci95, run_episode  # noqa: E402
 
 ENV = "nsb_gym/RigidFormation-v0"
@@ -57,9 +60,13 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=100000, help="first evaluation seed")
     ap.add_argument("--variant", default="hard")
     ap.add_argument("--duration", type=float, default=None, help="episode length, s (default: 100)")
+    ap.add_argument("--supervisor", choices=["literal", "default"], default="literal",
+                    help="obstacle supervisor: the thesis' literal rule or the mission's default")
     args = ap.parse_args(argv)
     seeds = range(args.seed, args.seed + args.episodes)
     kw = {"variant": args.variant}
+    if args.supervisor == "literal":
+        kw.update(LITERAL_OBSTACLE_RULE)
     if args.duration is not None:
         kw["duration"] = args.duration
     spec = dict(env=ENV, env_kwargs=kw, residual=None)
@@ -67,7 +74,8 @@ def main(argv=None):
     base = [run_episode("nsb", spec, s).metrics() for s in seeds]
     rules = [Rule(kind, k, proj, kw) for proj in ("null", "none")
              for kind, k in (("gain", 0.5), ("gain", 1.0), ("sidestep", 0.5), ("sidestep", 1.0))]
-    print(f"### {ENV} {args.variant}: {args.episodes} episodes, seeds {seeds[0]}..{seeds[-1]}\n")
+    print(f"### {ENV} {args.variant} ({args.supervisor} obstacle supervisor): {args.episodes} "
+          f"episodes, seeds {seeds[0]}..{seeds[-1]}\n")
     print("| rule | return | Δ return vs nsb | time to success (s) | Δ time (s) | collisions | "
           "Δ collisions | final formation error (m) |")
     print("|---|---|---|---|---|---|---|---|")

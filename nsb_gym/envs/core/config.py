@@ -58,6 +58,13 @@ class GroundConfig:
     n_obstacles: int = 2  # obstacles listed in each observation
     contact_penalty: float = 1.0  # reward per new contact
     remove_failed: bool = False  # PettingZoo removal semantics for lost robots
+    # obstacle supervisor (thesis 4.1.7; see nsb_gym.envs.core.supervisor): the defaults are the
+    # literal rule, one closest obstacle per robot, active only inside the safe distance
+    obstacle_levels: int = 1  # priority levels: each robot's closest obstacle, second closest...
+    braking: bool = False  # rows between d and the activation range hold it while approaching
+    activation_range: float | None = None  # m, robot-robot rows become active below; None: at d
+    obstacle_activation_range: float | None = None  # m, rows of points, segments, the ball; None: d
+    ball_feedforward: bool = False  # the ball's measured velocity enters its rows (3.6)
 
     #: variant names of the mission (first is the default)
     VARIANTS = ("default",)
@@ -81,6 +88,13 @@ class GroundConfig:
         _check(0 <= self.packet_loss < 1, f"packet_loss: must be in [0, 1), got {self.packet_loss}")
         _check(self.command_delay >= 0, f"command_delay: must be >= 0, got {self.command_delay}")
         _check(self.n_neighbours >= 0 and self.n_obstacles >= 0, "n_neighbours/n_obstacles: must be >= 0")
+        _check(isinstance(self.obstacle_levels, (int, np.integer))
+               and not isinstance(self.obstacle_levels, bool) and self.obstacle_levels >= 1,
+               f"obstacle_levels: expected an integer >= 1, got {self.obstacle_levels!r}")
+        for name in ("activation_range", "obstacle_activation_range"):
+            v = getattr(self, name)
+            _check(v is None or (np.isfinite(v) and v > 0),
+                   f"{name}: must be None or finite and > 0 m, got {v!r}")
         a = self.arena
         _check(len(a) == 4 and a[0] < a[2] and a[1] < a[3], f"arena: expected (xmin, ymin, xmax, ymax), got {a}")
 

@@ -34,10 +34,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ...controllers import AxisVariance, Barycenter, ObstacleAvoidance
+from ...controllers import AxisVariance, Barycenter
 from ..core.config import GroundConfig
 from ..core.geometry import norm, obstacle_violation, sample_positions
 from ..core.scenario import Scenario
+from ..core.supervisor import ObstacleLevels
 
 __all__ = ["BarycenterVarianceConfig", "BarycenterVarianceScenario"]
 
@@ -72,8 +73,11 @@ class BarycenterVarianceScenario(Scenario):
 
     def __init__(self, cfg):
         super().__init__(cfg)
-        self.obstacle = ObstacleAvoidance(points=np.asarray(cfg.obstacles, float).reshape(-1, 2),
-                                          safe_distance=cfg.safe_distance, gain=cfg.gain_obstacle)
+        self.levels = ObstacleLevels(
+            cfg, points=np.asarray(cfg.obstacles, float).reshape(-1, 2),
+            safe_distance=cfg.safe_distance, activation_range=cfg.obstacle_activation_range,
+            robot_safe_distance=cfg.safe_distance, robot_activation_range=cfg.activation_range)
+        self.obstacle = self.levels.closest  # the violation metric reads it
         self.barycenter = Barycenter(gain=cfg.gain_barycenter)
         self.variance = AxisVariance(gain=cfg.gain_variance)
         self.sigma_b = np.asarray(cfg.barycenter, float)
@@ -108,7 +112,7 @@ class BarycenterVarianceScenario(Scenario):
         return np.array([level, level], float)
 
     def stack(self, snap):
-        return [(self.obstacle, None), (self.barycenter, self.sigma_b),
+        return self.levels.rows() + [(self.barycenter, self.sigma_b),
                 (self.variance, self.sigma_v(snap.time))]
 
     def _e(self, snap):

@@ -48,16 +48,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ...controllers import Barycenter, ObstacleAvoidance, RigidFormation
+from ...controllers import Barycenter, RigidFormation
 from ..core.config import GroundConfig
 from ..core.geometry import line_offsets, norm, obstacle_violation, polygon_offsets
 from ..core.scenario import Scenario
+from ..core.supervisor import LITERAL_SUPERVISOR, ObstacleLevels
 
 __all__ = ["CircularFormationConfig", "CircularFormationScenario", "LITERAL_OBSTACLE_RULE"]
 
 #: constructor kwargs that replace the mission's obstacle supervisor by the thesis' literal rule
-LITERAL_OBSTACLE_RULE = dict(obstacle_levels=1, braking=False, activation_range=0.16,
-                             ball_activation_range=0.30, ball_feedforward=False, gain_obstacle=1.0)
+LITERAL_OBSTACLE_RULE = dict(LITERAL_SUPERVISOR, gain_obstacle=1.0)
 
 
 @dataclass(frozen=True)
@@ -74,7 +74,7 @@ class CircularFormationConfig(GroundConfig):
     safe_distance: float = 0.16  # m between robots
     activation_range: float = 0.30  # m, robot rows become active (and start braking) below this
     ball_safe_distance: float = 0.30  # m from the ball
-    ball_activation_range: float = 0.50  # m, ball rows become active below this
+    obstacle_activation_range: float = 0.50  # m, ball rows become active below this
     obstacle_levels: int = 3  # obstacle priority levels per robot: closest, second closest, ...
     braking: bool = True  # rows between d and the activation range hold it while approaching
     ball_feedforward: bool = True  # the ball's measured velocity enters the ball rows (3.6)
@@ -85,12 +85,6 @@ class CircularFormationConfig(GroundConfig):
     ball_push_duration: float = 12.0  # s
     start_line: tuple = ((0.35, 0.35), 0.25)  # first robot (m) and spacing (m), along x
     success_formation: float = 0.05  # m
-
-    def __post_init__(self):
-        super().__post_init__()
-        if not (isinstance(self.obstacle_levels, (int, np.integer)) and self.obstacle_levels >= 1):
-            raise ValueError("obstacle_levels: expected an integer >= 1, "
-                             f"got {self.obstacle_levels!r}")
 
 
 class CircularFormationScenario(Scenario):
@@ -105,18 +99,16 @@ class CircularFormationScenario(Scenario):
 
     def __init__(self, cfg):
         super().__init__(cfg)
-        self.obstacles = [ObstacleAvoidance(safe_distance=cfg.ball_safe_distance,
-                                            activation_range=cfg.ball_activation_range,
-                                            robot_safe_distance=cfg.safe_distance,
-                                            robot_activation_range=cfg.activation_range,
-                                            gain=cfg.gain_obstacle, rank=k, braking=cfg.braking)
-                          for k in range(cfg.obstacle_levels)]
-        self.obstacle = self.obstacles[0]  # the closest obstacle: the violation metric reads it
+        self.levels = ObstacleLevels(
+            cfg, safe_distance=cfg.ball_safe_distance,
+            activation_range=cfg.obstacle_activation_range,
+            robot_safe_distance=cfg.safe_distance,
+            robot_activation_range=cfg.activation_range)
+        self.obstacle = self.levels.closest  # the violation metric reads it
         self.barycenter = Barycenter(gain=cfg.gain_barycenter)
         self.formation = RigidFormation(gain=cfg.gain_formation)
         self.sigma_b = np.asarray(cfg.barycenter, float)
         self.slots = polygon_offsets(cfg.n_robots, cfg.radius)
-        self._ball_seen = None  # the ball position the obstacle task holds
         self._assignments = {}  # swap count -> slot offsets
 
     def build(self, sim, rng):
@@ -151,18 +143,9 @@ class CircularFormationScenario(Scenario):
             if self.swaps == self.cfg.n_swaps:
                 self._ball_t0 = sim.time
 
-    def _update_obstacles(self, snap):
-        if snap.ball is not self._ball_seen:
-            vel = None
-            if self.cfg.ball_feedforward and snap.ball_velocity is not None:
-                vel = snap.ball_velocity[None]
-            for task in self.obstacles:
-                task.set_obstacles(points=snap.ball[None], point_velocities=vel)
-            self._ball_seen = snap.ball
-
     def stack(self, snap):
-        self._update_obstacles(snap)
-        return [(task, None) for task in self.obstacles] + [
+        self.levels.track(snap.ball, snap.ball_velocity)
+        return self.levels.rows() + [
             (self.barycenter, self.sigma_b), (self.formation, self.assignment().reshape(-1))]
 
     def _e(self, snap):
@@ -174,7 +157,7 @@ class CircularFormationScenario(Scenario):
         return self.sigma_b - mean, self.assignment() - (p - mean)
 
     def errors(self, snap):
-        self._update_obstacles(snap)
+        self.levels.track(snap.ball, snap.ball_velocity)
         eb, ef = self._e(snap)
         return {"obstacle": obstacle_violation(self.obstacle, snap.positions),
                 "barycenter": norm(eb), "formation": norm(ef),

@@ -39,10 +39,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ...controllers import Barycenter, Circle, ObstacleAvoidance, Perimeter
+from ...controllers import Barycenter, Circle, Perimeter
 from ..core.config import GroundConfig
 from ..core.geometry import norm, obstacle_violation, roll_rows, sample_positions
 from ..core.scenario import Scenario
+from ..core.supervisor import ObstacleLevels
 
 __all__ = ["EscortConfig", "EscortScenario", "escort_radius"]
 
@@ -102,7 +103,10 @@ class EscortScenario(Scenario):
         super().__init__(cfg)
         if not 0 <= cfg.lost_robot < cfg.n_robots:
             raise ValueError(f"lost_robot: expected an index in [0, {cfg.n_robots}), got {cfg.lost_robot}")
-        self.obstacle = ObstacleAvoidance(safe_distance=cfg.safe_distance, gain=cfg.gain_obstacle)
+        self.levels = ObstacleLevels(  # the target (the ball) and the other robots
+            cfg, safe_distance=cfg.safe_distance, activation_range=cfg.obstacle_activation_range,
+            robot_safe_distance=cfg.safe_distance, robot_activation_range=cfg.activation_range)
+        self.obstacle = self.levels.closest  # the violation metric reads it
         self.barycenter = Barycenter(gain=cfg.gain_barycenter)
         self.circle = Circle(cfg.target_start, gain=cfg.gain_circle)
         self.perimeter = Perimeter(cfg.target_start, gain=cfg.gain_perimeter)
@@ -146,7 +150,7 @@ class EscortScenario(Scenario):
         if c is not self._ball_seen:
             self.circle.center = c
             self.perimeter.target = c
-            self.obstacle.set_obstacles(points=c[None])
+            self.levels.track(c, snap.ball_velocity)
             self._ball_seen = c
         return c
 
@@ -164,8 +168,8 @@ class EscortScenario(Scenario):
     def stack(self, snap):
         c = self._update(snap)
         circle, perimeter = self._sigma_d(snap.positions.shape[0])
-        return [(self.obstacle, None), (self.barycenter, c, snap.ball_velocity),
-                (self.circle, circle), (self.perimeter, perimeter)]
+        return self.levels.rows() + [(self.barycenter, c, snap.ball_velocity),
+                                     (self.circle, circle), (self.perimeter, perimeter)]
 
     def _e(self, snap):
         return self.per_snapshot(snap, self._errors_of)

@@ -4,7 +4,10 @@ Description
     The robots move their barycenter to a target and take places in a line around it.
 
 Tasks, highest priority first
-    1. :class:`~nsb_gym.controllers.ObstacleAvoidance` (robots, segments, ball), lambda_o;
+    1. :class:`~nsb_gym.controllers.ObstacleAvoidance` (robots, segments, ball), lambda_o, as
+       ``obstacle_levels`` = 2 levels: each robot's closest obstacle, then its second closest
+       (thesis 4.1.7: closest first), with braking rows (robots inside 0.30 m, segments inside
+       0.20 m; see :mod:`nsb_gym.envs.core.supervisor`);
     2. :class:`~nsb_gym.controllers.Barycenter`, Lambda_b = I2;
     3. :class:`~nsb_gym.controllers.RigidFormation` (offsets of a line), Lambda_f.
 
@@ -22,6 +25,16 @@ Variants
     robots and 0.35 m from the ball; Lambda_f = 2 I12, lambda_o = 1; 40 s.
     ``"hard"``: "open" with the realism options of :data:`REALISM_HARD`.
 
+Obstacle supervisor (our choice, as in mission 3; the thesis reports the missions "avoiding the
+collisions" but not how its supervisor got there). With the literal rule (one closest obstacle
+per robot, active only inside d: the kwargs :data:`LITERAL_OBSTACLE_RULE`) robots touch when one
+enters the safety circle of its second-closest neighbour, which nothing stops, mostly while they
+cross at the 50 s inversion: over seeds 0-47, contacts in 11 seeds of "open", 20 of
+"static_obstacles" and 44 of "hard" (command delay and packet loss). The two braking levels remove
+them but pay in the noise-free variants: a few seeds stall in the symmetric local minimum of
+4.1.7 (two robots meeting head-on, or one wedged between two) that the thesis says noise resolves.
+``python benchmarks/fidelity.py --mission rigid_formation [--variant V]`` prints both rules.
+
 Agent features (entries 7-10): barycenter error (2, m, shared) and the agent's own formation
 error, its slot offset minus its offset from the barycenter (2, m).
 
@@ -36,12 +49,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ...controllers import Barycenter, ObstacleAvoidance, RigidFormation
+from ...controllers import Barycenter, RigidFormation
 from ..core.config import GroundConfig
 from ..core.geometry import line_offsets, norm, obstacle_violation, sample_positions
 from ..core.scenario import Scenario
+from ..core.supervisor import LITERAL_SUPERVISOR, ObstacleLevels
 
-__all__ = ["RigidFormationConfig", "RigidFormationScenario"]
+__all__ = ["RigidFormationConfig", "RigidFormationScenario", "LITERAL_OBSTACLE_RULE"]
+
+#: constructor kwargs that replace the mission's obstacle supervisor by the thesis' literal rule
+#: (the thesis gain lambda_o stays: 0.5, or 1 in "dynamic_obstacle")
+LITERAL_OBSTACLE_RULE = dict(LITERAL_SUPERVISOR)
 
 
 @dataclass(frozen=True)
@@ -58,6 +76,10 @@ class RigidFormationConfig(GroundConfig):
     safe_distance: float = 0.16  # m, from robots and obstacles
     ball_safe_distance: float = 0.35  # m, from the ball ("dynamic_obstacle")
     gain_obstacle: float = 0.5
+    obstacle_levels: int = 2
+    braking: bool = True
+    activation_range: float | None = 0.30  # m, robot-robot rows become active (braking) below
+    obstacle_activation_range: float | None = 0.20  # m, segment rows; the ball's: its d
     gain_barycenter: float = 1.0
     gain_formation: float = 1.0
     start_box: tuple = (1.1, 1.2, 2.0, 2.0)  # m, random start ("open", "static_obstacles")
@@ -83,7 +105,8 @@ class RigidFormationScenario(Scenario):
         "static_obstacles": {"segments": _SEGMENTS_B},
         "dynamic_obstacle": {"n_robots": 6, "duration": 40.0, "barycenter": (0.75, 0.90),
                              "line_angle": float(np.deg2rad(65.0)), "safe_distance": 0.20,
-                             "gain_obstacle": 1.0, "gain_formation": 2.0, "switch_time": None},
+                             "gain_obstacle": 1.0, "gain_formation": 2.0, "switch_time": None,
+                             "obstacle_activation_range": None},
     }
     n_features = 4
     reward_weights = {"obstacle": 1.0, "barycenter": 1.0, "formation": 0.5}
@@ -92,15 +115,16 @@ class RigidFormationScenario(Scenario):
     def __init__(self, cfg):
         super().__init__(cfg)
         dyn = cfg.variant == "dynamic_obstacle"
-        self.obstacle = ObstacleAvoidance(
-            segments=np.asarray(cfg.segments, float).reshape(-1, 2, 2),
+        self.levels = ObstacleLevels(
+            cfg, segments=cfg.segments,
             safe_distance=cfg.ball_safe_distance if dyn else cfg.safe_distance,
-            robot_safe_distance=cfg.safe_distance, gain=cfg.gain_obstacle)
+            activation_range=cfg.obstacle_activation_range,
+            robot_safe_distance=cfg.safe_distance, robot_activation_range=cfg.activation_range)
+        self.obstacle = self.levels.closest  # the violation metric reads it
         self.barycenter = Barycenter(gain=cfg.gain_barycenter)
         self.formation = RigidFormation(gain=cfg.gain_formation)
         self.sigma_b = np.asarray(cfg.barycenter, float)
         self.line = line_offsets(cfg.n_robots, cfg.spacing, cfg.line_angle)
-        self._ball_seen = None  # the ball position the obstacle task holds
 
     def build(self, sim, rng):
         cfg = self.cfg
@@ -123,14 +147,9 @@ class RigidFormationScenario(Scenario):
             off = off[::-1]
         return off[alive]
 
-    def _update_obstacles(self, snap):
-        if snap.ball is not None and snap.ball is not self._ball_seen:
-            self.obstacle.set_obstacles(points=snap.ball[None], segments=self.obstacle._segments)
-            self._ball_seen = snap.ball
-
     def stack(self, snap):
-        self._update_obstacles(snap)
-        return [(self.obstacle, None), (self.barycenter, self.sigma_b),
+        self.levels.track(snap.ball, snap.ball_velocity)
+        return self.levels.rows() + [(self.barycenter, self.sigma_b),
                 (self.formation, self.offsets(snap.time, snap.alive).reshape(-1))]
 
     def _e(self, snap):
@@ -142,7 +161,7 @@ class RigidFormationScenario(Scenario):
         return self.sigma_b - mean, self.offsets(snap.time, snap.alive) - (p - mean)
 
     def errors(self, snap):
-        self._update_obstacles(snap)
+        self.levels.track(snap.ball, snap.ball_velocity)
         eb, ef = self._e(snap)
         return {"obstacle": obstacle_violation(self.obstacle, snap.positions),
                 "barycenter": norm(eb), "formation": norm(ef)}
