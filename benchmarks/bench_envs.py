@@ -3,13 +3,14 @@
 For every mission at the thesis' robot count, and for mission 1 at 50, 200 and 1000 robots, times
 ``parallel_env.step`` with (a) the NSB expert computed every step and (b) random actions; if
 ``mpe2`` is installed, ``simple_spread_v3`` (continuous actions) at the same agent counts in the
-same run; and a bare-Pymunk floor (the same circles, 10 sub-steps, velocities set through
-``pymunk.batch``).
+same run; and two bare-Pymunk floors with the same circles and 10 sub-steps: the issue's (bodies
+read and velocities set through ``pymunk.batch`` once per control step) and the one our drive
+model needs (velocities set every sub-step, as the unicycle turns within the period).
 
 Every rate is the best of ``--repeats`` back-to-back timing windows of ``--steps`` steps (the
-machine is shared, so the best window is the least disturbed one). The last two columns are the
-bare-Pymunk floor over the NSB-expert rate (the issue's goal: at most 5) and the NSB-expert rate
-over MPE2's.
+machine is shared, so the best window is the least disturbed one). The last columns are the
+issue's bare-Pymunk floor over the NSB-expert rate (the goal: at most 5), the same for the
+per-sub-step floor, and the NSB-expert rate over MPE2's.
 
 Run: ``python benchmarks/bench_envs.py [--steps 300] [--repeats 5] [--sizes 50 200 1000]``
 """
@@ -68,7 +69,7 @@ def bench_mpe(n, steps, repeats=1):
     return _best_rate(lambda: env.step({a: s.sample() for a, s in sp.items()}), steps, repeats)
 
 
-def bench_pymunk(n, steps, repeats=1):
+def bench_pymunk(n, steps, repeats=1, every_substep=True):
     import pymunk
     import pymunk.batch as pb
 
@@ -83,6 +84,20 @@ def bench_pymunk(n, steps, repeats=1):
     buf = pb.Buffer()
     rng = np.random.default_rng(0)
 
+    read = pb.BodyFields.POSITION | pb.BodyFields.ANGLE | fields
+
+    def step_once():
+        buf.clear()
+        pb.get_space_bodies(space, read, buf)  # positions, angles and velocities, once
+        np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(-1, 6)
+        v = rng.uniform(-0.4, 0.4, (n, 3))
+        v[:, 2] = 0
+        out = pb.Buffer()
+        out.set_float_buf(v.reshape(-1))
+        pb.set_space_bodies(space, fields, out)
+        for _ in range(10):
+            space.step(0.01)
+
     def step():
         v = rng.uniform(-0.4, 0.4, (n, 3))
         v[:, 2] = 0
@@ -96,7 +111,7 @@ def bench_pymunk(n, steps, repeats=1):
             pb.set_space_bodies(space, fields, out)
             space.step(0.01)
 
-    return _best_rate(step, steps, repeats)
+    return _best_rate(step if every_substep else step_once, steps, repeats)
 
 
 def main():
@@ -107,19 +122,21 @@ def main():
     args = ap.parse_args()
     rows = [(m, None) for m in MISSIONS] + [("barycenter_variance", n) for n in args.sizes]
     print("| mission | robots | NSB expert (steps/s) | random (steps/s) | MPE2 simple_spread (steps/s) "
-          "| bare Pymunk (steps/s) | floor / NSB | NSB / MPE2 |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+          "| bare Pymunk, issue's floor (steps/s) | bare Pymunk, set every sub-step (steps/s) "
+          "| floor / NSB | sub-step floor / NSB | NSB / MPE2 |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     reps = args.repeats
     for mission, n in rows:
         steps = args.steps if (n or 6) <= 200 else max(20, args.steps // 10)
         n_r, sps_e = bench_env(mission, n, True, steps, reps)
         _, sps_r = bench_env(mission, n, False, steps, reps)
         mpe = bench_mpe(n_r, max(10, steps // (1 + n_r // 10)), reps if n_r <= 200 else 1)
-        floor = bench_pymunk(n_r, steps, reps)
+        floor = bench_pymunk(n_r, steps, reps, every_substep=False)
+        sub = bench_pymunk(n_r, steps, reps)
         mpe_s = f"{mpe:.0f}" if mpe is not None else "not installed"
         vs_mpe = f"{sps_e / mpe:.1f}x" if mpe else "n/a"
-        print(f"| {mission} | {n_r} | {sps_e:.0f} | {sps_r:.0f} | {mpe_s} | {floor:.0f} | "
-              f"{floor / sps_e:.1f} | {vs_mpe} |", flush=True)
+        print(f"| {mission} | {n_r} | {sps_e:.0f} | {sps_r:.0f} | {mpe_s} | {floor:.0f} | {sub:.0f} | "
+              f"{floor / sps_e:.1f} | {sub / sps_e:.1f} | {vs_mpe} |", flush=True)
 
 
 if __name__ == "__main__":
