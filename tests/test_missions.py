@@ -5,6 +5,8 @@ barycenter and formation errors settle to a few millimetres; we assert a 3 cm ba
 5 cm formation tolerance (the robot radius is 4 cm) and the thesis' timings with a margin.
 """
 
+import functools
+
 import numpy as np
 import pytest
 
@@ -65,9 +67,11 @@ def test_mission1_schedule_tracks_levels_and_keeps_spacing():
     assert max(i["task_errors"]["obstacle"] for i in log) < SAMPLING_INTRUSION
 
 
+@functools.lru_cache(maxsize=None)
 def mission2_runs(variant, seeds, **kwargs):
     """Per seed: (formation held at 30 s, formation error at 50 s, largest barycenter error
-    from 50 to 70 s, success at the end, contacts, largest intrusion into d)."""
+    from 50 to 70 s, success at the end, contacts, largest intrusion into d). Cached: the tests
+    of one variant read the same episodes."""
     out = []
     for seed in seeds:
         env, log = run(rigid_formation_v0, seed, variant=variant, **kwargs)
@@ -76,7 +80,7 @@ def mission2_runs(variant, seeds, **kwargs):
         out.append((by_t[30.0]["success"], by_t[50.0]["task_errors"]["formation"], eb,
                     log[-1]["success"], log[-1]["collisions"],
                     max(i["task_errors"]["obstacle"] for i in log)))
-    return out
+    return tuple(out)
 
 
 MISSION2_SEEDS = range(16)
@@ -256,9 +260,7 @@ def test_obstacle_levels_track_the_ball_once_per_snapshot():
 
     env = circular_formation_v0.parallel_env()
     env.reset(seed=0)
-    levels = ObstacleLevels(env.config, safe_distance=0.3, activation_range=0.5,
-                            robot_safe_distance=0.16, robot_activation_range=0.3,
-                            segments=[[[0.0, 0.0], [1.0, 0.0]]])
+    levels = ObstacleLevels(env.config, safe_distance=0.3, segments=[[[0.0, 0.0], [1.0, 0.0]]])
     ball, vel = np.array([0.5, 0.5]), np.array([0.1, 0.0])
     levels.track(ball, vel)
     for task in levels.tasks:  # the point moved, the segment stayed, the velocity fed forward

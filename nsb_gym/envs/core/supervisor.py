@@ -31,23 +31,24 @@ LITERAL_SUPERVISOR = dict(obstacle_levels=1, braking=False, activation_range=Non
 class ObstacleLevels:
     """``cfg.obstacle_levels`` obstacle-avoidance tasks, closest obstacle first (thesis 4.1.7).
 
+    Every level reads the same config fields: ``safe_distance`` (d between robots, and of the
+    environment's obstacles unless ``safe_distance`` is given here), ``activation_range`` (robot
+    rows), ``obstacle_activation_range`` (the other rows; None: at their d), ``braking``,
+    ``gain_obstacle`` and ``ball_feedforward``.
+
     Args:
-        cfg: the mission config (reads ``obstacle_levels``, ``braking``, ``gain_obstacle`` and
-            ``ball_feedforward``).
-        safe_distance: d of the point and segment obstacles (m).
-        activation_range: where their rows become active (m; None: at ``safe_distance``).
-        robot_safe_distance: d between robots (m).
-        robot_activation_range: where robot-robot rows become active (m; None: at
-            ``robot_safe_distance``).
+        cfg: the mission config.
+        safe_distance: d of the point and segment obstacles and the ball (m), when it differs
+            from the robots' ``cfg.safe_distance`` (the ball in missions 2c and 3).
         points, segments: static obstacles ((k, 2) and (k, 2, 2) m), if any.
     """
 
-    def __init__(self, cfg, *, safe_distance, activation_range, robot_safe_distance,
-                 robot_activation_range, points=None, segments=None):
-        self.tasks = [ObstacleAvoidance(points, segments, safe_distance=safe_distance,
-                                        activation_range=activation_range,
-                                        robot_safe_distance=robot_safe_distance,
-                                        robot_activation_range=robot_activation_range,
+    def __init__(self, cfg, *, safe_distance=None, points=None, segments=None):
+        d = cfg.safe_distance if safe_distance is None else safe_distance
+        self.tasks = [ObstacleAvoidance(points, segments, safe_distance=d,
+                                        activation_range=cfg.obstacle_activation_range,
+                                        robot_safe_distance=cfg.safe_distance,
+                                        robot_activation_range=cfg.activation_range,
                                         gain=cfg.gain_obstacle, rank=k, braking=cfg.braking)
                       for k in range(cfg.obstacle_levels)]
         self.feedforward = bool(cfg.ball_feedforward)

@@ -73,10 +73,7 @@ class BarycenterVarianceScenario(Scenario):
 
     def __init__(self, cfg):
         super().__init__(cfg)
-        self.levels = ObstacleLevels(
-            cfg, points=np.asarray(cfg.obstacles, float).reshape(-1, 2),
-            safe_distance=cfg.safe_distance, activation_range=cfg.obstacle_activation_range,
-            robot_safe_distance=cfg.safe_distance, robot_activation_range=cfg.activation_range)
+        self.levels = ObstacleLevels(cfg, points=np.asarray(cfg.obstacles, float).reshape(-1, 2))
         self.obstacle = self.levels.closest  # the violation metric reads it
         self.barycenter = Barycenter(gain=cfg.gain_barycenter)
         self.variance = AxisVariance(gain=cfg.gain_variance)
@@ -113,7 +110,7 @@ class BarycenterVarianceScenario(Scenario):
 
     def stack(self, snap):
         return self.levels.rows() + [(self.barycenter, self.sigma_b),
-                (self.variance, self.sigma_v(snap.time))]
+                                     (self.variance, self.sigma_v(snap.time))]
 
     def _e(self, snap):
         return self.per_snapshot(snap, self._errors_of)

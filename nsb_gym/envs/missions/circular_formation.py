@@ -99,11 +99,7 @@ class CircularFormationScenario(Scenario):
 
     def __init__(self, cfg):
         super().__init__(cfg)
-        self.levels = ObstacleLevels(
-            cfg, safe_distance=cfg.ball_safe_distance,
-            activation_range=cfg.obstacle_activation_range,
-            robot_safe_distance=cfg.safe_distance,
-            robot_activation_range=cfg.activation_range)
+        self.levels = ObstacleLevels(cfg, safe_distance=cfg.ball_safe_distance)
         self.obstacle = self.levels.closest  # the violation metric reads it
         self.barycenter = Barycenter(gain=cfg.gain_barycenter)
         self.formation = RigidFormation(gain=cfg.gain_formation)

@@ -103,9 +103,7 @@ class EscortScenario(Scenario):
         super().__init__(cfg)
         if not 0 <= cfg.lost_robot < cfg.n_robots:
             raise ValueError(f"lost_robot: expected an index in [0, {cfg.n_robots}), got {cfg.lost_robot}")
-        self.levels = ObstacleLevels(  # the target (the ball) and the other robots
-            cfg, safe_distance=cfg.safe_distance, activation_range=cfg.obstacle_activation_range,
-            robot_safe_distance=cfg.safe_distance, robot_activation_range=cfg.activation_range)
+        self.levels = ObstacleLevels(cfg)  # the target (the ball) and the other robots
         self.obstacle = self.levels.closest  # the violation metric reads it
         self.barycenter = Barycenter(gain=cfg.gain_barycenter)
         self.circle = Circle(cfg.target_start, gain=cfg.gain_circle)

@@ -115,11 +115,8 @@ class RigidFormationScenario(Scenario):
     def __init__(self, cfg):
         super().__init__(cfg)
         dyn = cfg.variant == "dynamic_obstacle"
-        self.levels = ObstacleLevels(
-            cfg, segments=cfg.segments,
-            safe_distance=cfg.ball_safe_distance if dyn else cfg.safe_distance,
-            activation_range=cfg.obstacle_activation_range,
-            robot_safe_distance=cfg.safe_distance, robot_activation_range=cfg.activation_range)
+        self.levels = ObstacleLevels(cfg, segments=cfg.segments,
+                                     safe_distance=cfg.ball_safe_distance if dyn else None)
         self.obstacle = self.levels.closest  # the violation metric reads it
         self.barycenter = Barycenter(gain=cfg.gain_barycenter)
         self.formation = RigidFormation(gain=cfg.gain_formation)
@@ -149,8 +146,9 @@ class RigidFormationScenario(Scenario):
 
     def stack(self, snap):
         self.levels.track(snap.ball, snap.ball_velocity)
-        return self.levels.rows() + [(self.barycenter, self.sigma_b),
-                (self.formation, self.offsets(snap.time, snap.alive).reshape(-1))]
+        return self.levels.rows() + [
+            (self.barycenter, self.sigma_b),
+            (self.formation, self.offsets(snap.time, snap.alive).reshape(-1))]
 
     def _e(self, snap):
         return self.per_snapshot(snap, self._errors_of)
