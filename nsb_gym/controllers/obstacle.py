@@ -377,6 +377,11 @@ _SCALAR_MAX_ROBOTS = 8  # up to this many robots ...
 _SCALAR_MAX_PAIRS = 320  # ... and n (n + points + 2 segments) pairs, _closest_scalar is cheapest
 
 
+def _scalar_sized(n, pts, seg) -> bool:
+    """Whether a search of ``n`` robots among ``pts`` and ``seg`` takes the Python-float loop."""
+    return n <= _SCALAR_MAX_ROBOTS and n * (n + pts.shape[0] + 2 * seg.shape[0]) <= _SCALAR_MAX_PAIRS
+
+
 def _closest_scalar(p, pts, seg, avoid_robots, robot_range, static_range) -> ClosestObstacles:
     """:func:`_closest` for a few robots and obstacles, on Python floats: per robot the nearest
     point and the nearest segment point by squared distance (first index on ties), the segment only
@@ -440,8 +445,7 @@ def _closest(p, pts, seg, avoid_robots, robot_range, static_range=np.inf,
     ``robot_range`` (ties: static first, then the lower index; ``statics``: a :class:`_Statics`
     of ``pts`` and ``seg``, built here if None)."""
     n = p.shape[0]
-    if (n <= _SCALAR_MAX_ROBOTS
-            and n * (n + pts.shape[0] + 2 * seg.shape[0]) <= _SCALAR_MAX_PAIRS):
+    if _scalar_sized(n, pts, seg):
         return _closest_scalar(p, pts, seg, avoid_robots, robot_range, static_range)
     if n >= _GRID_MIN:
         robots = avoid_robots and n > 1
@@ -502,7 +506,7 @@ def _kth_closest(p, pts, seg, avoid_robots, robot_range, static_range, k) -> Clo
     ``_DENSE_ROBOTS_MAX`` robots, robots from a k-d tree above; the missions' few robots take a
     loop over Python floats (:func:`_kth_closest_scalar`, the same arithmetic)."""
     n = p.shape[0]
-    if n <= _SCALAR_MAX_ROBOTS and n * (n + pts.shape[0] + 2 * seg.shape[0]) <= _SCALAR_MAX_PAIRS:
+    if _scalar_sized(n, pts, seg):
         return _kth_closest_scalar(p, pts, seg, avoid_robots, robot_range, static_range, k)
     ds, qs, kinds, idxs = [], [], [], []
     if pts.shape[0]:
