@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ...controllers.obstacle import segment_closest_points
+from ...controllers.obstacle import _DENSE_ROBOTS_MAX, segment_closest_points
 
 __all__ = ["obs_size", "build_observations", "pair_sq_distances", "kd_neighbours"]
 
@@ -35,14 +35,14 @@ def _k_nearest(p: np.ndarray, k: int, d2=None, knn=None):
     """Indices (n, k') of the k' = min(k, n - 1) nearest other robots of each robot, nearest first,
     and whether each was found (a finite distance).
 
-    Up to 96 robots from ``d2``, the (n, n) squared distances with an inf diagonal (computed here
-    if None); above, from a k-d tree query ``knn(p, k' + 1)`` -> (distances, indices), the robot
-    itself first (:func:`kd_neighbours` if None)."""
+    Up to ``_DENSE_ROBOTS_MAX`` (96) robots from ``d2``, the (n, n) squared distances with an inf
+    diagonal (computed here if None); above, from a k-d tree query ``knn(p, k' + 1)`` ->
+    (distances, indices), the robot itself first (:func:`kd_neighbours` if None)."""
     n = p.shape[0]
     kk = max(0, min(k, n - 1))
     if kk == 0:
         return np.zeros((n, 0), dtype=np.intp), np.zeros((n, 0), dtype=bool)
-    if n > 96:
+    if n > _DENSE_ROBOTS_MAX:
         d, j = (knn or kd_neighbours)(p, kk + 1)
         return j[:, 1:], np.isfinite(d[:, 1:])
     if d2 is None:
@@ -128,7 +128,7 @@ def build_observations(sim, features: np.ndarray, expert: np.ndarray | None) -> 
     c += n_feat
     K, M = cfg.n_neighbours, cfg.n_obstacles
     if K:
-        if n <= 96:
+        if n <= _DENSE_ROBOTS_MAX:  # the same choice as the sim's min_separation
             j, present = _k_nearest(p, K, d2=sim.pair_sq_distances(p))
         else:
             j, present = _k_nearest(p, K, knn=sim.kd_neighbours)
