@@ -8,7 +8,8 @@ import numpy as np
 
 from .errors import InvalidGain, InvalidInput
 
-__all__ = ["as_positions", "as_velocities", "as_vector", "check_gain", "as_points", "as_segments"]
+__all__ = ["as_positions", "as_velocities", "as_vector", "check_gain", "as_points", "as_segments",
+           "as_batch_positions", "as_alive", "as_batch_vector", "as_batch_velocities"]
 
 
 def _all_finite(a: np.ndarray) -> bool:
@@ -110,3 +111,63 @@ def as_segments(segments, name: str = "segments") -> np.ndarray:
     if not _all_finite(a):
         raise InvalidInput(f"{name}: contains NaN or inf")
     return a.copy()
+
+
+# ------------------------------------------------------------------------- batched inputs
+def as_batch_positions(p, name: str = "p") -> np.ndarray:
+    """Return ``p`` as a finite float64 (B, n, 2) array (B >= 1, n >= 1), or raise
+    :class:`InvalidInput`. Dead slots must hold finite values too (their value is ignored)."""
+    a = np.asarray(p, dtype=np.float64)
+    if a.ndim != 3 or a.shape[2] != 2 or a.shape[0] < 1 or a.shape[1] < 1:
+        raise InvalidInput(f"{name}: expected a (B, n, 2) batch of planar positions in m, "
+                           f"got shape {a.shape}")
+    if not _all_finite(a):
+        raise InvalidInput(f"{name}: contains NaN or inf; positions must be finite")
+    return a
+
+
+def as_alive(alive, shape, name: str = "alive") -> np.ndarray:
+    """Return the (B, n) bool mask of robots in the arena (None: all), or raise
+    :class:`InvalidInput`."""
+    if alive is None:
+        return np.ones(shape, dtype=bool)
+    a = np.asarray(alive)
+    if a.shape != tuple(shape) or a.dtype != bool:
+        raise InvalidInput(f"{name}: expected a bool array of shape {tuple(shape)}, got "
+                           f"{a.dtype} {a.shape}")
+    return a
+
+
+def as_batch_vector(x, B: int, m: int, name: str, allow_scalar: bool = False) -> np.ndarray:
+    """Return ``x`` as a finite float64 (B, m) array: an (m,) vector is shared by every env, a
+    (B, m) array gives one per env; (m/2, 2) and (B, m/2, 2) are flattened; a scalar is
+    broadcast if ``allow_scalar``."""
+    a = np.asarray(x, dtype=np.float64)
+    if a.shape == (B, m):
+        pass
+    elif a.shape == (m,):
+        a = np.broadcast_to(a, (B, m))
+    elif allow_scalar and a.ndim == 0:
+        a = np.full((B, m), float(a))
+    elif a.ndim >= 2 and a.shape[-1] == 2 and a.size in (m, B * m) and a.ndim <= 3:
+        a = np.broadcast_to(a.reshape(-1, m), (B, m))
+    else:
+        hint = " or a scalar" if allow_scalar else ""
+        raise InvalidInput(f"{name}: expected shape ({m},) or ({B}, {m}){hint}, got {a.shape}")
+    if not _all_finite(np.ascontiguousarray(a)):
+        raise InvalidInput(f"{name}: contains NaN or inf")
+    return a
+
+
+def as_batch_velocities(v, B: int, n: int, name: str = "v") -> np.ndarray:
+    """Return ``v`` as a finite float64 (B, n, 2) array ((B, 2n) accepted), or raise."""
+    a = np.asarray(v, dtype=np.float64)
+    if a.shape != (B, n, 2):
+        if a.shape == (B, 2 * n):
+            a = a.reshape(B, n, 2)
+        else:
+            raise InvalidInput(f"{name}: expected shape ({B}, {n}, 2) (or ({B}, {2 * n})), "
+                               f"got {a.shape}")
+    if not _all_finite(a):
+        raise InvalidInput(f"{name}: contains NaN or inf")
+    return a

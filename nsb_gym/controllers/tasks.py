@@ -28,7 +28,16 @@ from __future__ import annotations
 import numpy as np
 from scipy import sparse
 
-from ._validate import as_positions, as_vector, as_velocities, check_gain
+from ._validate import (
+    as_alive,
+    as_batch_positions,
+    as_batch_velocities,
+    as_batch_vector,
+    as_positions,
+    as_vector,
+    as_velocities,
+    check_gain,
+)
 from .errors import InvalidInput, TaskDefinitionError
 
 __all__ = [
@@ -127,8 +136,12 @@ class Task:
         return 1.0 / (s2 + lam2)
 
     # ----------------------------------------------------------------------------- public API
-    def value(self, p) -> np.ndarray:
-        """Task variable sigma = f(p), shape (m,)."""
+    # Every public method takes one configuration ``p`` (n, 2) or a batch ``p`` (B, n, 2) with
+    # ``alive`` (B, n) (see "Batches" in the class docstring); batched results have a leading B.
+    def value(self, p, alive=None) -> np.ndarray:
+        """Task variable sigma = f(p), shape (m,), or (B, m) for a batch."""
+        if np.ndim(p) == 3:
+            return self._value_b(self._prepare_batch(p, alive))
         return self._value(self._prepare(as_positions(p)))
 
     def jacobian(self, p) -> np.ndarray:
@@ -156,18 +169,29 @@ class Task:
         of R^2n (so projecting onto their null space is cheaper through the basis), else None."""
         return None
 
-    def error(self, p, sigma_d) -> np.ndarray:
-        """Task error sigma_d - sigma, shape (m,)."""
+    def error(self, p, sigma_d, alive=None) -> np.ndarray:
+        """Task error sigma_d - sigma, shape (m,), or (B, m) for a batch (0 in rows that do
+        not exist: dead robots, inactive obstacle rows)."""
+        if np.ndim(p) == 3:
+            s = self._prepare_batch(p, alive)
+            return self._error_b(s, self._sigma_d_b(sigma_d, s), self._value_b(s))
         s = self._prepare(as_positions(p))
         sig = self._value(s)
         return self._sigma_d(sigma_d, sig.shape[0], s) - sig
 
-    def velocity(self, p, sigma_d, sigma_d_dot=None) -> np.ndarray:
-        """Task velocity (3.6): J^+ (sigma_d_dot + Lambda (sigma_d - sigma)), shape (n, 2) in m/s."""
+    def velocity(self, p, sigma_d, sigma_d_dot=None, alive=None) -> np.ndarray:
+        """Task velocity (3.6): J^+ (sigma_d_dot + Lambda (sigma_d - sigma)), shape (n, 2) in m/s,
+        or (B, n, 2) for a batch (dead robots 0)."""
+        if np.ndim(p) == 3:
+            return self._velocity_b(self._prepare_batch(p, alive), sigma_d, sigma_d_dot)[0]
         return self._velocity(self._prepare(as_positions(p)), sigma_d, sigma_d_dot)[0]
 
-    def null_project(self, p, v) -> np.ndarray:
-        """Project velocities into the task's null space: (I - J^+ J) v, shape (n, 2)."""
+    def null_project(self, p, v, alive=None) -> np.ndarray:
+        """Project velocities into the task's null space: (I - J^+ J) v, shape (n, 2), or
+        (B, n, 2) for a batch (dead robots' entries pass through)."""
+        if np.ndim(p) == 3:
+            s = self._prepare_batch(p, alive)
+            return self._null_b(s, as_batch_velocities(v, s.B, s.n))
         p = as_positions(p)
         return self._null(self._prepare(p), as_velocities(v, p.shape[0]))
 
@@ -195,6 +219,70 @@ class Task:
         """Vehicles this task acts on in the layered baseline: all while |e| > tolerance."""
         n = self._n(state)
         return np.full(n, bool(e.size) and float(np.linalg.norm(e)) > tolerance)
+
+    # ----------------------------------------------------------------------------- batches
+    # The batched hooks mirror the single ones on a batch state (any object with ``B``, ``n``
+    # and ``alive`` (B, n)): ``_prepare_b(p, alive, shared)``, ``_value_b(s) -> (B, m)``,
+    # ``_pinv_b(s, x (B, m)) -> (B, n, 2)``, ``_null_b(s, v (B, n, 2)) -> (B, n, 2)``,
+    # ``_rows_b(s) -> (B, m) bool or None`` (the rows that exist; None: all), optionally
+    # ``_gate_b`` and ``_active_vehicles_b``. Rows are fixed slots (m does not depend on the
+    # geometry), so one shape serves the whole batch; a missing row has zero error and an
+    # identity projector. Dead robots get zero velocity and their entries pass through ``_null_b``.
+    def _prepare_batch(self, p, alive):
+        """Validate a batch and prepare it (public entry points)."""
+        p = as_batch_positions(p)
+        return self._prepare_b(p, as_alive(alive, p.shape[:2]), {})
+
+    def _prepare_b(self, p, alive, shared: dict):
+        raise TaskDefinitionError(f"{type(self).__name__} does not support batches")
+
+    def _rows_b(self, s):
+        return None
+
+    def _sigma_d_b(self, sigma_d, s) -> np.ndarray:
+        m = self._m_b(s)
+        return as_batch_vector(sigma_d, s.B, m, "sigma_d", allow_scalar=self.scalar_sigma_ok)
+
+    def _m_b(self, s) -> int:
+        """Row slots of the batch state."""
+        return self._value_b(s).shape[1]
+
+    def _error_b(self, s, sigma_d, sig):
+        e = sigma_d - sig
+        rows = self._rows_b(s)
+        return e if rows is None else np.where(rows, e, 0.0)
+
+    def _apply_gain_b(self, e: np.ndarray) -> np.ndarray:
+        g = self._gain
+        if isinstance(g, float):
+            return e if g == 1.0 else g * e
+        if g.shape[0] != e.shape[1]:
+            raise InvalidInput(
+                f"gain: matrix gain is {g.shape} but {type(self).__name__} has {e.shape[1]} row "
+                f"slots in this batch; use a scalar gain or an ({e.shape[1]}, {e.shape[1]}) matrix")
+        return e @ g.T
+
+    def _velocity_b(self, s, sigma_d, sigma_d_dot):
+        """(velocity (B, n, 2), sigma (B, m), error (B, m)) of a batch state."""
+        sig = self._value_b(s)
+        e = self._error_b(s, self._sigma_d_b(sigma_d, s), sig)
+        x = self._apply_gain_b(e)
+        if sigma_d_dot is not None:
+            x = x + as_batch_vector(sigma_d_dot, s.B, sig.shape[1], "sigma_d_dot",
+                                    allow_scalar=self.scalar_sigma_ok)
+            rows = self._rows_b(s)
+            if rows is not None:
+                x = np.where(rows, x, 0.0)
+        return self._pinv_b(s, x), sig, e
+
+    def _gate_b(self, s, sigma_d, v_lower):
+        """Batched :meth:`_gate`: the state with rows switched off (``_rows_b``)."""
+        return s, sigma_d
+
+    def _active_vehicles_b(self, s, e: np.ndarray, tolerance: float) -> np.ndarray:
+        """Batched :meth:`_active_vehicles`, (B, n) (dead robots False)."""
+        on = np.sqrt(np.einsum("bm,bm->b", e, e)) > tolerance
+        return on[:, None] & s.alive
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(gain={self._gain!r})"
