@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from nsb_gym.controllers import obstacle as ob
+from nsb_gym.controllers import search as ob
 
 
 def _fields(c):

@@ -17,7 +17,7 @@ from nsb_gym.controllers import (
     layered,
     motor_schema,
 )
-from nsb_gym.controllers import obstacle as ob
+from nsb_gym.controllers import search as ob
 
 
 def _scene(rng, n, k_pts=3, k_seg=2):

@@ -1,0 +1,578 @@
+r"""Closest-obstacle search engine of the obstacle avoidance task (thesis 4.1.7, eq. 4.25).
+
+For every vehicle, its closest obstacle point among point obstacles, the closest points of segment
+obstacles and (``avoid_robots=True``) the other robots: :func:`closest_obstacles` (public, validates
+its input) and :func:`_closest` (internal); :func:`_kth_closest` gives the (k+1)-th closest, which
+:class:`~nsb_gym.controllers.obstacle.ObstacleAvoidance` uses for the thesis' priority among
+simultaneous obstacles ("the currently closest obstacle the highest priority"). Results are
+:class:`ClosestObstacles` (distance, point, ``KIND_*`` and index of the obstacle). Ties go to the
+static obstacles (points, then segments), then the robots, then the lower index.
+
+Search. The task only needs obstacles within the activation ranges, so from ``_GRID_MIN`` robots on
+the closest obstacles are found on a cell grid in O(n) (:func:`_closest_grid`: robots sorted by
+cell, candidates read from a few contiguous runs, exact distances only for those), with the same
+arithmetic as the dense search and hence the same result; robot-robot ties go to the lower index.
+Smaller teams, unbounded ranges and degenerate layouts use the dense / k-d tree search, and the
+smallest problems (the missions' few robots and obstacles) a loop over Python floats
+(:func:`_closest_scalar`, again the same arithmetic), which is several times cheaper than NumPy
+calls on arrays of a few elements.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ._validate import as_points, as_positions, as_segments
+from .tasks import _as_rows, _z
+
+__all__ = ["ClosestObstacles", "closest_obstacles", "segment_closest_points",
+           "KIND_NONE", "KIND_POINT", "KIND_SEGMENT", "KIND_ROBOT"]
+
+KIND_NONE, KIND_POINT, KIND_SEGMENT, KIND_ROBOT = 0, 1, 2, 3
+_DENSE_ROBOTS_MAX = 96  # above this many robots, neighbours come from a k-d tree
+
+
+class ClosestObstacles:
+    """Per-vehicle closest obstacle: ``dist`` (n,) m (inf if none), ``point`` (n, 2) m,
+    ``kind`` (n,) one of ``KIND_*``, ``index`` (n,) index of the point, segment or robot (-1)."""
+
+    __slots__ = ("dist", "point", "kind", "index")
+
+    def __init__(self, dist, point, kind, index):
+        self.dist, self.point, self.kind, self.index = dist, point, kind, index
+
+
+def _nearest_robots(p: np.ndarray, upper: float):
+    """Distance and index of every robot's nearest other robot within ``upper`` (inf / -1 beyond)."""
+    n = p.shape[0]
+    if n < 2:
+        return np.full(n, np.inf), np.full(n, -1)
+    if n <= _DENSE_ROBOTS_MAX:
+        diff = p[:, None, :] - p[None, :, :]
+        d2 = np.einsum("ijk,ijk->ij", diff, diff)
+        np.fill_diagonal(d2, np.inf)
+        j = d2.argmin(axis=1)
+        d = np.sqrt(d2[np.arange(n), j])
+        far = ~(d < upper)
+        return np.where(far, np.inf, d), np.where(far, -1, j)
+    from scipy.spatial import cKDTree
+
+    # k = 1, 2: with coincident robots the tree may list the other robot first and the query
+    # point itself second, so take the first neighbour that is not the robot itself
+    d, j = cKDTree(p).query(p, k=[1, 2], distance_upper_bound=upper)
+    col = (j[:, 0] == np.arange(n)).astype(np.intp)
+    d, j = d[np.arange(n), col], j[np.arange(n), col]
+    far = ~np.isfinite(d)
+    return d, np.where(far, -1, j)
+
+
+def segment_closest_points(p: np.ndarray, seg: np.ndarray) -> np.ndarray:
+    """Closest point (n, k, 2) of each of the k segments (k, 2, 2) to each position (n, 2);
+    a zero-length segment's closest point is its end point."""
+    a, ab = seg[:, 0, :], seg[:, 1, :] - seg[:, 0, :]
+    ab2 = np.einsum("ij,ij->i", ab, ab)
+    t = np.einsum("ijk,jk->ij", p[:, None, :] - a[None, :, :], ab)
+    t = np.clip(np.divide(t, ab2, out=np.zeros_like(t), where=ab2 > 0), 0.0, 1.0)
+    return a[None, :, :] + t[:, :, None] * ab[None, :, :]
+
+
+def closest_obstacles(p, points=None, segments=None, avoid_robots=True,
+                      robot_range=np.inf) -> ClosestObstacles:
+    """Closest obstacle point of every vehicle (thesis 4.1.7: closest obstacle first).
+
+    Args:
+        p: (n, 2) vehicle positions in m.
+        points: (k, 2) point obstacles in m, or None.
+        segments: (k, 2, 2) segment obstacles [[a, b], ...] in m, or None.
+        avoid_robots: whether the other vehicles count as obstacles.
+        robot_range: other robots farther than this are not searched (m).
+    """
+    p = as_positions(p)
+    pts, seg = as_points(points), as_segments(segments)
+    return _closest(p, pts, seg, avoid_robots, robot_range)
+
+
+_GRID_MIN = 96  # from this many robots on, searches with finite ranges use the cell grid below
+_GRID_ROWS = 3  # grid rows per range: cells are w = R (1 + slack) wide and w / _GRID_ROWS high
+_GRID_SLACK = 1e-6  # relative margin of the cell width over the range (covers rounding)
+_GRID_CELLS = 16  # most grid cells per robot (sparser swarms use the dense / k-d tree search)
+_GRID_BUDGET = 48  # most robot-robot candidates per robot (denser swarms use the k-d tree)
+_GRID_CHUNK = 1024  # robots per block of the robot-robot candidate table (small temporaries)
+
+
+class _Statics:
+    """Point and segment obstacles as one list of segments [a, a + ab] (a point is a segment of
+    length 0, for which the closest-point formula gives the point itself, bit for bit), with the
+    grid windows of :func:`_closest_grid` cached per cell size and range."""
+
+    __slots__ = ("k", "kp", "az", "abz", "ab2", "kind", "local", "scale", "_windows")
+
+    def __init__(self, pts, seg):
+        a = np.concatenate([pts, seg[:, 0, :]])
+        ab = np.concatenate([np.zeros_like(pts), seg[:, 1, :] - seg[:, 0, :]])
+        self.k, self.kp = a.shape[0], pts.shape[0]
+        self.kind = np.where(np.arange(self.k) < self.kp, KIND_POINT, KIND_SEGMENT)
+        self.local = np.arange(self.k) - np.where(self.kind == KIND_SEGMENT, self.kp, 0)
+        self.az, self.abz = _z(a).copy(), _z(ab).copy()
+        ab2 = ab[:, 0] * ab[:, 0] + ab[:, 1] * ab[:, 1]
+        # t = (p - a).ab / |ab|^2 with t = 0 for zero-length segments, as in segment_closest_points
+        self.ab2 = np.where(ab2 > 0, ab2, 1.0)
+        self.scale = float(np.abs(np.concatenate([a, a + ab])).max(initial=0.0))
+        self._windows = {}
+
+    def windows(self, w, h, reach):
+        """(3, P) array of (column, first row, last row + 1) and the (P,) obstacle of each of the
+        P (obstacle, column) pairs of grid cells (c, r) = [c w, (c + 1) w) x [r h, (r + 1) h)
+        (absolute coordinates) that can hold a robot nearer than ``reach`` to the obstacle."""
+        key = (w, h, reach)
+        out = self._windows.get(key)
+        if out is None:
+            if len(self._windows) > 8:
+                self._windows.clear()
+            out = self._windows[key] = self._make_windows(w, h, reach)
+        return out
+
+    def _make_windows(self, w, h, reach):
+        hs = reach * (1.0 + _GRID_SLACK) + 1e-12 * (self.scale + reach)
+        ax, ay, abx, aby = self.az.real, self.az.imag, self.abz.real, self.abz.imag
+        bx = ax + abx
+        c_first = np.floor((np.minimum(ax, bx) - hs) / w)
+        ncol = (np.floor((np.maximum(ax, bx) + hs) / w) - c_first + 1.0).astype(np.intp)
+        col = _ragged(np.zeros(self.k, dtype=np.intp), ncol)[0]
+        s = np.repeat(np.arange(self.k), ncol)
+        c = c_first[s] + col
+        # the part of the obstacle whose x is within hs of the column, as a range of t
+        ax, ay, abx, aby = ax[s], ay[s], abx[s], aby[s]
+        steep = np.abs(abx) <= 1e-12 * np.sqrt(abx * abx + aby * aby)  # points, vertical segments
+        inv = np.where(steep, 0.0, 1.0 / np.where(steep, 1.0, abx))
+        ta, tb = (c * w - hs - ax) * inv, ((c + 1.0) * w + hs - ax) * inv
+        tlo = np.where(steep, 0.0, np.clip(np.minimum(ta, tb), 0.0, 1.0))
+        thi = np.where(steep, 1.0, np.clip(np.maximum(ta, tb), 0.0, 1.0))
+        ya, yb = ay + tlo * aby, ay + thi * aby
+        rlo = np.floor((np.minimum(ya, yb) - hs) / h)
+        rhi = np.floor((np.maximum(ya, yb) + hs) / h) + 1.0
+        return np.stack([c, rlo, rhi]), s
+
+
+def _ragged(lo, cnt):
+    """Concatenated index ranges [lo_g, lo_g + cnt_g), the start of each range in the result and
+    the total length."""
+    first = np.cumsum(cnt)
+    total = int(first[-1]) if cnt.size else 0
+    first -= cnt
+    return np.arange(total) + np.repeat(lo - first, cnt), first, total
+
+
+def _nearest_in_runs(i, zs, zp, op, first, width, reach):
+    """Nearest other robot of the robots at sorted positions ``i`` (positions ``zs`` as complex
+    numbers) among their three runs of the sorted robots, read as a padded (3 width, m) table:
+    run 0 (column cx - 1) backwards from its last entry ``first[0]``, runs 1 (the robot's own
+    column, stepping over the robot itself) and 2 (cx + 1) forwards from ``first[1]``,
+    ``first[2]``. Entries past a run are other real robots, which cannot change the nearest robot
+    within range, or the far-away sentinels at the end of ``zp`` (also reached by negative
+    indices); the robot itself only appears in its own run. Returns the distance (the dense
+    search's arithmetic) and, for distances below ``reach``, the lowest original index (``op``)
+    among exact ties (beyond ``reach`` the index is arbitrary)."""
+    m = zs.shape[0]
+    jj = first + _run_steps(width)  # (width, 3, m)
+    own = jj[:, 1]
+    own += own >= i  # from the robot itself on, read one entry further
+    jj = jj.reshape(3 * width, m)
+    e = zp[jj]
+    e -= zs
+    d2 = e.real * e.real
+    d2 += e.imag * e.imag
+    mn = d2.min(axis=0)
+    d = np.sqrt(mn)
+    near = d < reach
+    # usually the nearest robot within reach is a single table entry: read its index directly
+    hit = d2 == np.where(near, mn, np.nan)
+    if np.count_nonzero(hit) == np.count_nonzero(near):
+        return d, op[(hit * jj).sum(axis=0)]
+    return d, np.where(d2 == mn, op[jj], op.shape[0]).min(axis=0)
+
+
+_RUN_STEP = np.array([[-1], [1], [1]])  # run 0 is read backwards
+_RUN_STEPS = {}
+
+
+def _run_steps(width):
+    """(width, 3, 1) offsets of the table entries from the start of each run."""
+    steps = _RUN_STEPS.get(width)
+    if steps is None:
+        steps = _RUN_STEPS[width] = np.arange(width)[:, None, None] * _RUN_STEP
+    return steps
+
+
+def _closest_grid(p, st, avoid_robots, robot_range, static_range):
+    """:func:`_closest` for finite ranges, O(n) on a cell grid.
+
+    Cells are ``w`` (the robot range, or the static one without robots, plus a relative slack)
+    wide and ``h = w / _GRID_ROWS`` high; the robots are sorted by cell (column-major) and a
+    table gives each cell's first robot. A robot's neighbours within ``w`` are in its own and the
+    two adjacent columns, rows ``r - _GRID_ROWS .. r + _GRID_ROWS``: three contiguous runs of the
+    sorted robots, read as a padded table. Each static obstacle's possible robots are likewise a
+    few runs (cached per obstacle set). Exact distances are computed only for those candidates,
+    with the arithmetic of the dense search, so the result is the same (robot ties: lowest
+    index). Returns None when the grid would be much larger than the swarm, the swarm is very
+    crowded or the coordinates are too large for the slack; the caller then searches densely.
+    """
+    n = p.shape[0]
+    robots = avoid_robots and n > 1
+    q = _GRID_ROWS
+    w = (float(robot_range) if robots else float(static_range)) * (1.0 + _GRID_SLACK)
+    h = w / q
+    z = _z(p)
+    cxy = np.divide(p.T, np.array([[w], [h]]), order="C")  # (2, n): column and row of each robot
+    np.floor(cxy, out=cxy)
+    (cx_lo, cy_lo), (cx_hi, cy_hi) = cxy.min(axis=1).tolist(), cxy.max(axis=1).tolist()
+    big = max(-cx_lo, cx_hi + 1.0) * w + max(-cy_lo, cy_hi + 1.0) * h
+    if 64.0 * math.ulp(big) > _GRID_SLACK * h:
+        return None
+    c0, r0 = cx_lo - 1.0, cy_lo - q
+    nx, ny = int(cx_hi - c0) + 2, int(cy_hi - r0) + q + 1
+    cells = nx * ny
+    if cells > _GRID_CELLS * n + 4096:
+        return None
+    ids = cxy[0] * ny
+    ids += cxy[1]
+    ids -= c0 * ny + r0
+    ids = ids.astype(np.intp)  # cell index, column-major
+    order = np.argsort(ids.astype(np.uint16) if cells < 65536 else ids, kind="stable")
+    sid = ids[order]
+    # first sorted robot of each cell c, i.e. the number of robots in cells < c: sorted robot s
+    # is the first of the cells sid[s - 1] + 1 .. sid[s] (a repeat is cheaper than a cumsum)
+    bounds = np.empty(n + 2, dtype=np.intp)
+    bounds[0], bounds[1:-1], bounds[-1] = -1, sid, cells
+    start = np.repeat(np.arange(n + 1), bounds[1:] - bounds[:-1])
+    zs = z[order]
+
+    # ---- robots: nearest other robot within robot_range
+    if robots:
+        off = np.array([-ny - q, -ny + q + 1, -q, q + 1, ny - q, ny + q + 1])
+        g = start[sid + off[:, None]]  # (6, n): runs of columns cx - 1, cx, cx + 1
+        run = g[1::2] - g[0::2]
+        longest = run.max(axis=0)
+        # pad to a width that covers all but a few robots; those get a table of their own
+        hist = np.bincount(longest).tolist()
+        width = narrow = len(hist) - 1
+        over = 0  # robots with a run longer than narrow
+        while narrow > 1 and over + hist[narrow] <= n >> 5:
+            over += hist[narrow]
+            narrow -= 1
+        wide = np.flatnonzero(longest > narrow) if narrow < width else None
+        if 3 * narrow * n + (0 if wide is None else 3 * width * wide.size) > _GRID_BUDGET * n:
+            return None
+        zp = np.empty(n + width, dtype=np.complex128)  # sorted positions, then sentinels
+        zp[:n], zp[n:] = zs, complex(np.inf, np.inf)
+        op = np.empty(n + width, dtype=np.intp)
+        op[:n], op[n:] = order, n
+        first = g[[1, 2, 4]]  # last entry of run 0, first entries of runs 1 and 2
+        first[0] -= 1
+        reach = float(robot_range)
+        if n <= _GRID_CHUNK:
+            dr, jr = _nearest_in_runs(np.arange(n), zs, zp, op, first, narrow, reach)
+        else:
+            dr, jr = np.empty(n), np.empty(n, dtype=np.intp)
+            for a in range(0, n, _GRID_CHUNK):  # blocks keep the temporaries small
+                b = min(a + _GRID_CHUNK, n)
+                dr[a:b], jr[a:b] = _nearest_in_runs(np.arange(a, b), zs[a:b], zp, op,
+                                                    first[:, a:b], narrow, reach)
+        if wide is not None:
+            dr[wide], jr[wide] = _nearest_in_runs(wide, zs[wide], zp, op, first[:, wide], width,
+                                                  reach)
+
+    # ---- static obstacles: nearest within static_range; ties: points first, then lower index
+    dist = np.full(n, np.inf)
+    point = z.copy()
+    kind = np.zeros(n, dtype=np.int64)
+    index = np.full(n, -1, dtype=np.int64)
+    ds = None
+    if st.k:
+        win, s = st.windows(w, h, float(static_range))
+        rel = win - np.array([[c0], [r0], [r0]])
+        np.maximum(rel, 0.0, out=rel)
+        np.minimum(rel, np.array([[nx - 1], [ny], [ny]]), out=rel)
+        rel[0] *= ny
+        g = start[(rel[1:] + rel[0]).astype(np.intp)]
+        cnt = g[1] - g[0]
+        j, _, total = _ragged(g[0], cnt)
+        if total:
+            s = np.repeat(s, cnt)
+            pz = zs[j]
+            az, abz = st.az[s], st.abz[s]
+            u = pz - az
+            t = u.real * abz.real
+            t += u.imag * abz.imag
+            t /= st.ab2[s]
+            np.maximum(t, 0.0, out=t)
+            np.minimum(t, 1.0, out=t)
+            qz = az + t * abz
+            e = pz - qz
+            e2 = e.real * e.real
+            e2 += e.imag * e.imag
+            d = np.sqrt(e2)
+            keep = np.flatnonzero(d < static_range)
+            if keep.size:
+                j, s, e2, d = j[keep], s[keep], e2[keep], d[keep]
+                # per robot: nearest by d, then points first, then by d2, then by index (the
+                # candidates are in obstacle order and the sort is stable)
+                o = np.lexsort((e2, s >= st.kp, d, j))
+                jo = j[o]
+                first = np.ones(o.size, dtype=bool)
+                np.not_equal(jo[1:], jo[:-1], out=first[1:])
+                o = o[first]
+                jb, sb, db = jo[first], s[o], d[o]
+                rows = order[jb]
+                dist[rows] = db
+                point[rows] = qz[keep[o]]
+                kind[rows] = st.kind[sb]
+                index[rows] = st.local[sb]
+                if robots:
+                    ds = np.full(n, float(robot_range))
+                    ds[jb] = np.minimum(db, robot_range)
+    # ---- robots where nearer than the static obstacle (ties: static)
+    if robots:
+        if ds is None:
+            better = np.flatnonzero(dr < robot_range)
+        else:
+            better = np.flatnonzero(dr < ds)
+        jb = jr[better]
+        rows = order[better]
+        dist[rows] = dr[better]
+        point[rows] = z[jb]
+        kind[rows] = KIND_ROBOT
+        index[rows] = jb
+    return ClosestObstacles(dist, _as_rows(point), kind, index)
+
+
+_SCALAR_MAX_ROBOTS = 8  # up to this many robots ...
+_SCALAR_MAX_PAIRS = 320  # ... and n (n + points + 2 segments) pairs, _closest_scalar is cheapest
+
+
+def _scalar_sized(n, pts, seg) -> bool:
+    """Whether a search of ``n`` robots among ``pts`` and ``seg`` takes the Python-float loop."""
+    return n <= _SCALAR_MAX_ROBOTS and n * (n + pts.shape[0] + 2 * seg.shape[0]) <= _SCALAR_MAX_PAIRS
+
+
+def _closest_scalar(p, pts, seg, avoid_robots, robot_range, static_range) -> ClosestObstacles:
+    """:func:`_closest` for a few robots and obstacles, on Python floats: per robot the nearest
+    point and the nearest segment point by squared distance (first index on ties), the segment only
+    if strictly nearer, both dropped beyond ``static_range``; then the nearest other robot, taken
+    within ``robot_range`` if strictly nearer than the static one. The dense search's operations
+    in the same order, so the same floats."""
+    xy = p.tolist()
+    points = pts.tolist()
+    segs = []
+    for (ax, ay), (bx, by) in seg.tolist():
+        abx, aby = bx - ax, by - ay
+        segs.append((ax, ay, abx, aby, abx * abx + aby * aby))
+    robots = avoid_robots and len(xy) > 1
+    n = len(xy)
+    dist, point, kind, index = [math.inf] * n, list(xy), [KIND_NONE] * n, [-1] * n
+    for i, (x, y) in enumerate(xy):
+        d, q, k, j = math.inf, None, KIND_NONE, -1
+        best = math.inf
+        for jp, (ax, ay) in enumerate(points):
+            dx, dy = x - ax, y - ay
+            e2 = dx * dx + dy * dy
+            if e2 < best:
+                best, q, j = e2, (ax, ay), jp
+        if j >= 0:
+            d, k = math.sqrt(best), KIND_POINT
+        best, js = math.inf, -1
+        for jq, (ax, ay, abx, aby, ab2) in enumerate(segs):
+            t = ((x - ax) * abx + (y - ay) * aby) / ab2 if ab2 > 0 else 0.0
+            t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
+            qx, qy = ax + t * abx, ay + t * aby
+            dx, dy = x - qx, y - qy
+            e2 = dx * dx + dy * dy
+            if e2 < best:
+                best, qs, js = e2, (qx, qy), jq
+        if js >= 0:
+            ds = math.sqrt(best)
+            if ds < d:
+                d, q, k, j = ds, qs, KIND_SEGMENT, js
+        if not d < static_range:
+            d, k = math.inf, KIND_NONE
+        if robots:
+            best, jr = math.inf, -1
+            for jq, (ox, oy) in enumerate(xy):
+                if jq != i:
+                    dx, dy = x - ox, y - oy
+                    e2 = dx * dx + dy * dy
+                    if e2 < best:
+                        best, jr = e2, jq
+            dr = math.sqrt(best)
+            if dr < robot_range and dr < d:
+                d, q, k, j = dr, xy[jr], KIND_ROBOT, jr
+        if k != KIND_NONE:
+            dist[i], point[i], kind[i], index[i] = d, q, k, j
+    return ClosestObstacles(np.array(dist), np.array(point), np.array(kind, dtype=np.int64),
+                            np.array(index, dtype=np.int64))
+
+
+def _closest(p, pts, seg, avoid_robots, robot_range, static_range=np.inf,
+             statics=None) -> ClosestObstacles:
+    """Closest obstacle among static ones nearer than ``static_range`` and robots nearer than
+    ``robot_range`` (ties: static first, then the lower index; ``statics``: a :class:`_Statics`
+    of ``pts`` and ``seg``, built here if None)."""
+    n = p.shape[0]
+    if _scalar_sized(n, pts, seg):
+        return _closest_scalar(p, pts, seg, avoid_robots, robot_range, static_range)
+    if n >= _GRID_MIN:
+        robots = avoid_robots and n > 1
+        nst = pts.shape[0] + seg.shape[0]
+        if ((robots or nst) and (not robots or np.isfinite(robot_range))
+                and (not nst or np.isfinite(static_range))):
+            st = _Statics(pts, seg) if statics is None else statics
+            c = _closest_grid(p, st, avoid_robots, robot_range, static_range)
+            if c is not None:
+                return c
+    dist = np.full(n, np.inf)
+    point = p.copy()
+    kind = np.zeros(n, dtype=np.int64)
+    index = np.full(n, -1, dtype=np.int64)
+    rows = np.arange(n)
+    if pts.shape[0]:
+        diff = p[:, None, :] - pts[None, :, :]
+        d2 = np.einsum("ijk,ijk->ij", diff, diff)
+        j = d2.argmin(axis=1)
+        d = np.sqrt(d2[rows, j])
+        better = d < dist
+        dist = np.where(better, d, dist)
+        point[better] = pts[j[better]]
+        kind[better], index[better] = KIND_POINT, j[better]
+    if seg.shape[0]:
+        q = segment_closest_points(p, seg)
+        diff = p[:, None, :] - q
+        d2 = np.einsum("ijk,ijk->ij", diff, diff)
+        j = d2.argmin(axis=1)
+        d = np.sqrt(d2[rows, j])
+        better = d < dist
+        dist = np.where(better, d, dist)
+        point[better] = q[rows[better], j[better]]
+        kind[better], index[better] = KIND_SEGMENT, j[better]
+    if np.isfinite(static_range):
+        far = ~(dist < static_range)
+        dist[far], kind[far], index[far] = np.inf, KIND_NONE, -1
+        point[far] = p[far]
+    if avoid_robots and n > 1:
+        d, j = _nearest_robots(p, robot_range)
+        better = d < dist
+        dist = np.where(better, d, dist)
+        point[better] = p[j[better]]
+        kind[better], index[better] = KIND_ROBOT, j[better]
+    return ClosestObstacles(dist, point, kind, index)
+
+
+def _norms(diff):
+    """|diff| over the last axis as sqrt(dx * dx + dy * dy) (the arithmetic of every search)."""
+    dx, dy = diff[..., 0], diff[..., 1]
+    return np.sqrt(dx * dx + dy * dy)
+
+
+def _kth_closest(p, pts, seg, avoid_robots, robot_range, static_range, k) -> ClosestObstacles:
+    """The ``k``-th closest obstacle (0 = closest) of every vehicle among the same candidates as
+    :func:`_closest` (statics nearer than ``static_range``, robots nearer than ``robot_range``),
+    ties by the same rule (static first, then the lower index). O(n (n + statics)) dense up to
+    ``_DENSE_ROBOTS_MAX`` robots, robots from a k-d tree above; the missions' few robots take a
+    loop over Python floats (:func:`_kth_closest_scalar`, the same arithmetic)."""
+    n = p.shape[0]
+    if _scalar_sized(n, pts, seg):
+        return _kth_closest_scalar(p, pts, seg, avoid_robots, robot_range, static_range, k)
+    ds, qs, kinds, idxs = [], [], [], []
+    if pts.shape[0]:
+        q = np.broadcast_to(pts[None], (n,) + pts.shape)
+        ds.append(_norms(p[:, None, :] - q))
+        qs.append(q)
+        kinds.append(np.full(pts.shape[0], KIND_POINT))
+        idxs.append(np.broadcast_to(np.arange(pts.shape[0]), (n, pts.shape[0])))
+    if seg.shape[0]:
+        q = segment_closest_points(p, seg)
+        ds.append(_norms(p[:, None, :] - q))
+        qs.append(q)
+        kinds.append(np.full(seg.shape[0], KIND_SEGMENT))
+        idxs.append(np.broadcast_to(np.arange(seg.shape[0]), (n, seg.shape[0])))
+    if ds and np.isfinite(static_range):
+        for d in ds:
+            d[~(d < static_range)] = np.inf
+    if avoid_robots and n > 1:
+        if n <= _DENSE_ROBOTS_MAX:
+            j = np.broadcast_to(np.arange(n), (n, n))
+            d = _norms(p[:, None, :] - p[None, :, :])
+            np.fill_diagonal(d, np.inf)
+        else:
+            from scipy.spatial import cKDTree
+
+            d, j = cKDTree(p).query(p, k=min(n, k + 2), distance_upper_bound=robot_range)
+            d, j = d.reshape(n, -1), j.reshape(n, -1)
+            d[j == np.arange(n)[:, None]] = np.inf  # the robot itself
+            j = np.where(j < n, j, 0)
+        d = np.where(d < robot_range, d, np.inf)
+        ds.append(d)
+        qs.append(p[j])
+        kinds.append(np.full(d.shape[1], KIND_ROBOT))
+        idxs.append(j)
+    dist = np.full(n, np.inf)
+    point = p.copy()
+    kind = np.zeros(n, dtype=np.int64)
+    index = np.full(n, -1, dtype=np.int64)
+    if ds:
+        D = np.concatenate(ds, axis=1)
+        if D.shape[1] > k:
+            col = np.argsort(D, axis=1, kind="stable")[:, k]
+            rows = np.arange(n)
+            d = D[rows, col]
+            hit = np.isfinite(d)
+            dist[hit] = d[hit]
+            point[hit] = np.concatenate(qs, axis=1)[rows, col][hit]
+            kind[hit] = np.concatenate(kinds)[col][hit]
+            index[hit] = np.concatenate(idxs, axis=1)[rows, col][hit]
+    return ClosestObstacles(dist, point, kind, index)
+
+
+def _kth_closest_scalar(p, pts, seg, avoid_robots, robot_range, static_range, k):
+    """:func:`_kth_closest` for a few robots and obstacles, as a loop over Python floats."""
+    n = p.shape[0]
+    sqrt = math.sqrt
+    P, Q = p.tolist(), pts.tolist()
+    S = []  # per segment: a, b - a and |b - a|^2
+    for (ax, ay), (bx, by) in seg.tolist():
+        abx, aby = bx - ax, by - ay
+        S.append((ax, ay, abx, aby, abx * abx + aby * aby))
+    dist = np.full(n, np.inf)
+    point = p.copy()
+    kind = np.zeros(n, dtype=np.int64)
+    index = np.full(n, -1, dtype=np.int64)
+    group_kind = (KIND_POINT, KIND_SEGMENT, KIND_ROBOT)
+    for i, (x, y) in enumerate(P):
+        cand = []  # (distance, group, index, x, y): ties go to points, segments, then robots
+        for j, (qx, qy) in enumerate(Q):
+            dx, dy = x - qx, y - qy
+            d = sqrt(dx * dx + dy * dy)
+            if d < static_range:
+                cand.append((d, 0, j, qx, qy))
+        for j, (ax, ay, abx, aby, ab2) in enumerate(S):
+            t = ((x - ax) * abx + (y - ay) * aby) / ab2 if ab2 > 0 else 0.0
+            t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
+            qx, qy = ax + t * abx, ay + t * aby
+            dx, dy = x - qx, y - qy
+            d = sqrt(dx * dx + dy * dy)
+            if d < static_range:
+                cand.append((d, 1, j, qx, qy))
+        if avoid_robots:
+            for j, (qx, qy) in enumerate(P):
+                if j != i:
+                    dx, dy = x - qx, y - qy
+                    d = sqrt(dx * dx + dy * dy)
+                    if d < robot_range:
+                        cand.append((d, 2, j, qx, qy))
+        if len(cand) > k:
+            cand.sort()
+            d, g, j, qx, qy = cand[k]
+            dist[i], kind[i], index[i] = d, group_kind[g], j
+            point[i, 0], point[i, 1] = qx, qy
+    return ClosestObstacles(dist, point, kind, index)
