@@ -64,6 +64,20 @@ class Task:
     ``_prepare_shared(p, shared)``, the ``_prepare`` the compositions call, which may reuse geometry
     other levels of the same stack already computed (``shared``, one dict per evaluation).
 
+    Batches. ``value``, ``error``, ``velocity`` and ``null_project`` also take a batch of B
+    configurations, ``p`` (B, n, 2) with ``alive`` (B, n) bool (None: every robot), and return
+    the same quantities with a leading B axis: env ``b``'s result is the single-configuration one
+    of ``p[b][alive[b]]`` (to rounding). Robots lost from an env keep their slot: they are left out
+    of every aggregate (barycenter, variance, formation offsets, perimeter polygon), get zero task
+    velocity (3.6), and their entries of ``v`` pass through the projection unchanged. Rows are fixed
+    slots (m does not depend on the geometry: 2 for the barycenter, 1 for the variance, 2n for the
+    formation, n for the circle, ...); a slot that does not exist in an env (a dead robot's row, or
+    every row of an env without robots) has value and error 0 and contributes nothing. ``sigma_d``
+    is shared, (m,), or per env, (B, m); Circle's centre and Perimeter's target may be one point
+    per env, (B, 2). Subclasses implement the batched hooks ``_prepare_b``, ``_value_b``,
+    ``_pinv_b``, ``_null_b``, ``_rows_b`` and ``_m_b`` (see "batches" below), with the damping of
+    the single path applied per env and row.
+
     Args:
         gain: Lambda, a positive scalar or an (m, m) symmetric positive-definite matrix.
         damping_eps: singular value below which damping starts (see module docstring).
@@ -239,6 +253,14 @@ class Task:
     def _rows_b(self, s):
         return None
 
+    def _inv_sq_b(self, s2: np.ndarray) -> np.ndarray:
+        """:meth:`_inv_sq` element-wise on a batch (the same floats, per env and row)."""
+        eps2 = self.damping_eps**2
+        if s2.size == 0 or s2.min() >= eps2:
+            return 1.0 / s2
+        lam2 = np.where(s2 < eps2, self.damping_max**2 * (1.0 - s2 / eps2), 0.0)
+        return 1.0 / (s2 + lam2)
+
     def _sigma_d_b(self, sigma_d, s) -> np.ndarray:
         m = self._m_b(s)
         return as_batch_vector(sigma_d, s.B, m, "sigma_d", allow_scalar=self.scalar_sigma_ok)
@@ -270,6 +292,8 @@ class Task:
         if sigma_d_dot is not None:
             x = x + as_batch_vector(sigma_d_dot, s.B, sig.shape[1], "sigma_d_dot",
                                     allow_scalar=self.scalar_sigma_ok)
+        if sigma_d_dot is not None or not isinstance(self._gain, float):
+            # a matrix gain (or sigma_d_dot) may fill rows that do not exist: switch them off
             rows = self._rows_b(s)
             if rows is not None:
                 x = np.where(rows, x, 0.0)
@@ -377,6 +401,27 @@ class Barycenter(Task):
     def _jacobian(self, s):
         return np.tile(np.eye(2), s.n) / s.n
 
+    # batches: the state is the shared _Batch itself
+    def _prepare_b(self, p, alive, shared):
+        return _batch(p, alive, shared)
+
+    def _m_b(self, s):
+        return 2
+
+    def _rows_b(self, s):
+        return s.rows_env(2)
+
+    def _value_b(self, s):
+        return s.mean.copy()
+
+    def _pinv_b(self, s, x):
+        v = np.broadcast_to(x[:, None, :], (s.B, s.n, 2))
+        return v.copy() if s.full else np.where(s.am, v, 0.0)
+
+    def _null_b(self, s, v):
+        out = v - s.mean_of(v)[:, None, :]
+        return out if s.full else np.where(s.am, out, v)
+
 
 class _Deviation:
     """Shared geometry of the barycenter and spread tasks: the barycenter ``mean`` (x + iy) and
@@ -402,6 +447,89 @@ def _deviation(p, shared: dict) -> _Deviation:
     if dev is None:
         dev = shared[_Deviation] = _Deviation(p)
     return dev
+
+
+class _Batch:
+    """Bookkeeping and deviation geometry of a batch p (B, n, 2) with ``alive`` (B, n).
+
+    One per stack evaluation (``shared[_Batch]``, the batched :func:`_deviation`). ``count`` is
+    the number of robots of each env, ``cnt`` the same as floats (1 for an empty env, so that
+    every division stays finite), ``full`` whether every robot of every env is alive,
+    ``nonempty`` whether every env has a robot. The barycenter ``mean`` (B, 2) and the deviations
+    ``d`` (B, n, 2) (0 in dead slots) are computed on first use, in the single path's order of
+    additions (robot after robot), so they equal it bit for bit.
+    """
+
+    __slots__ = ("B", "n", "alive", "count", "cnt", "full", "nonempty", "p", "_am", "_mean", "_d")
+
+    def __init__(self, p, alive):
+        self.B, self.n = p.shape[0], p.shape[1]
+        self.p, self.alive = p, alive
+        self.count = np.count_nonzero(alive, axis=1)
+        lo = int(self.count.min())
+        self.full, self.nonempty = lo == self.n, lo > 0
+        self.cnt = np.maximum(self.count, 1).astype(np.float64)
+        self._am = self._mean = self._d = None
+
+    @property
+    def am(self) -> np.ndarray:
+        """``alive`` as (B, n, 1), to mask (B, n, 2) arrays."""
+        if self._am is None:
+            self._am = self.alive[:, :, None]
+        return self._am
+
+    def masked(self, a: np.ndarray) -> np.ndarray:
+        """(B, n, 2) ``a`` with the dead slots set to 0 (``a`` itself when all are alive)."""
+        return a if self.full else np.where(self.am, a, 0.0)
+
+    def mean_of(self, a: np.ndarray) -> np.ndarray:
+        """Mean over the alive robots of each env of (B, n, 2) ``a``, (B, 2).
+
+        0 for an empty env; robot after robot, as :func:`_zmean` (adding a dead slot's 0.0 is
+        exact, so the floats are the single path's).
+        """
+        return np.add.accumulate(self.masked(a), axis=1)[:, -1] / self.cnt[:, None]
+
+    @property
+    def mean(self) -> np.ndarray:
+        if self._mean is None:
+            self._mean = self.mean_of(self.p)
+        return self._mean
+
+    @property
+    def d(self) -> np.ndarray:
+        if self._d is None:
+            self._d = self.masked(self.p - self.mean[:, None, :])
+        return self._d
+
+    def rows_env(self, m: int):
+        """Existing-row mask of an aggregate task with m rows: all, unless an env is empty."""
+        return None if self.nonempty else np.broadcast_to(self.count[:, None] > 0, (self.B, m))
+
+    def rows_robot(self, k: int):
+        """Existing-row mask of a task with k rows per robot (robot-major)."""
+        return None if self.full else np.repeat(self.alive, k, axis=1)
+
+
+def _batch(p, alive, shared: dict) -> _Batch:
+    """The :class:`_Batch` of ``(p, alive)``, built once per composition."""
+    g = shared.get(_Batch)
+    if g is None:
+        g = shared[_Batch] = _Batch(p, alive)
+    return g
+
+
+class _BState:
+    """A task's state on a batch: the shared geometry ``g`` and the task's own arrays."""
+
+    def __init__(self, g: _Batch, **arrays):
+        self.B, self.n, self.alive, self.g = g.B, g.n, g.alive, g
+        self.__dict__.update(arrays)
+
+
+def _rowsum(a: np.ndarray) -> np.ndarray:
+    """Sum over the robots of (B, n, 2) ``a``, (B, 2), robot after robot (as :func:`_colsum`)."""
+    return np.add.accumulate(a, axis=1)[:, -1]
 
 
 class _AxisDeviation:
@@ -448,6 +576,29 @@ class Variance(Task):
 
     def _jacobian(self, s):
         return (2.0 / s.n) * s.d.reshape(1, -1)
+
+    # batches: S = sum |d_i|^2 per env, k = 2 / n, inv = damped 1 / (k^2 S)
+    def _prepare_b(self, p, alive, shared):
+        g = _batch(p, alive, shared)
+        S = np.einsum("bij,bij->b", g.d, g.d)
+        k = 2.0 / g.cnt
+        return _BState(g, S=S, k=k, inv=self._inv_sq_b(k**2 * S))
+
+    def _m_b(self, s):
+        return 1
+
+    def _rows_b(self, s):
+        return s.g.rows_env(1)
+
+    def _value_b(self, s):
+        return (s.S / s.g.cnt)[:, None]
+
+    def _pinv_b(self, s, x):
+        return s.g.d * ((s.k * x[:, 0]) * s.inv)[:, None, None]
+
+    def _null_b(self, s, v):
+        jv = s.k * np.einsum("bij,bij->b", s.g.d, v)
+        return v - s.g.d * ((s.k * jv) * s.inv)[:, None, None]
 
 
 class AxisVariance(Task):
@@ -497,6 +648,29 @@ class AxisVariance(Task):
         J[1, 1::2] = (2.0 / s.n) * s.d[:, 1]
         return J
 
+    # batches: sq (B, 2) the per-axis sums of squares, k = 2 / n (B, 1), inv (B, 2) damped
+    def _prepare_b(self, p, alive, shared):
+        g = _batch(p, alive, shared)
+        sq = _rowsum(g.d * g.d)
+        k = (2.0 / g.cnt)[:, None]
+        return _BState(g, sq=sq, k=k, inv=self._inv_sq_b(k**2 * sq))
+
+    def _m_b(self, s):
+        return 2
+
+    def _rows_b(self, s):
+        return s.g.rows_env(2)
+
+    def _value_b(self, s):
+        return s.sq / s.g.cnt[:, None]
+
+    def _pinv_b(self, s, x):
+        return s.g.d * ((s.k * x) * s.inv)[:, None, :]
+
+    def _null_b(self, s, v):
+        j = s.k * _rowsum(s.g.d * v)
+        return v - s.g.d * ((s.k * j) * s.inv)[:, None, :]
+
 
 class RigidFormation(Task):
     r"""Rigid formation relative to the barycenter (4.1.4): :math:`\sigma_f = [p_i - \bar p]_i \in R^{2n}`.
@@ -536,6 +710,27 @@ class RigidFormation(Task):
         n = as_positions(p).shape[0]
         return np.tile(np.eye(2), (n, 1)) / np.sqrt(n)
 
+    # batches: slot i holds robot i's two rows (missing when it is dead)
+    def _prepare_b(self, p, alive, shared):
+        return _batch(p, alive, shared)
+
+    def _m_b(self, s):
+        return 2 * s.n
+
+    def _rows_b(self, s):
+        return s.rows_robot(2)
+
+    def _value_b(self, s):
+        return s.d.reshape(s.B, 2 * s.n).copy()
+
+    def _pinv_b(self, s, x):
+        x = s.masked(x.reshape(s.B, s.n, 2))
+        return s.masked(x - s.mean_of(x)[:, None, :])
+
+    def _null_b(self, s, v):
+        c = np.broadcast_to(s.mean_of(v)[:, None, :], v.shape)
+        return c.copy() if s.full else np.where(s.am, c, v)
+
 
 def _as_center(c, name: str) -> np.ndarray:
     a = np.asarray(c, dtype=np.float64)
@@ -544,6 +739,50 @@ def _as_center(c, name: str) -> np.ndarray:
     if not np.isfinite(a).all():
         raise TaskDefinitionError(f"{name}: contains NaN or inf")
     return a.copy()
+
+
+class _PerEnvPoints:
+    """Stands in for a task's (2,) point while one point per env (B, 2) is set.
+
+    The single path subtracts its point from (n, 2) positions, which then raises a clear error
+    instead of broadcasting (B, 2) against (n, 2).
+    """
+
+    __array_ufunc__ = None  # ndarray - self defers to __rsub__
+    __slots__ = ("k", "name")
+
+    def __init__(self, k: int, name: str):
+        self.k, self.name = k, name
+
+    def _single(self, other):
+        raise InvalidInput(f"{self.name}: {self.k} per-env points (B, 2) apply to a batch "
+                           f"p (B, n, 2) only; set a (2,) point to evaluate a single "
+                           f"configuration (n, 2)")
+
+    __sub__ = __rsub__ = _single
+
+
+def _as_points_or_point(c, name: str):
+    """(single-path point, per-env points or None) of a (2,) point or a (B, 2) array."""
+    a = np.asarray(c, dtype=np.float64)
+    if a.ndim == 2 and a.shape[1] == 2 and a.shape[0] >= 1:
+        if not np.isfinite(a).all():
+            raise TaskDefinitionError(f"{name}: contains NaN or inf")
+        return _PerEnvPoints(a.shape[0], name), a.copy()
+    if a.shape != (2,):
+        raise TaskDefinitionError(f"{name}: expected a point of shape (2,) in m, or one point per "
+                                  f"env (B, 2) for batches, got {a.shape}")
+    return _as_center(a, name), None
+
+
+def _batch_point(point, per_env, B: int, name: str) -> np.ndarray:
+    """The task's point for a batch of B envs, (B or 1, 1, 2) to broadcast against p."""
+    if per_env is None:
+        return point[None, None, :]
+    if per_env.shape[0] != B:
+        raise InvalidInput(f"{name}: {per_env.shape[0]} per-env points (B, 2) but the batch has "
+                           f"B = {B} envs")
+    return per_env[:, None, :]
 
 
 class _RowBlocks:
@@ -575,12 +814,12 @@ class Circle(Task):
 
     @property
     def center(self) -> np.ndarray:
-        """Circle centre c, (2,) in m (set by copy)."""
-        return self._center
+        """Circle centre c, (2,) in m, or one per env (B, 2) for batches (set by copy)."""
+        return self._center if self._center_b is None else self._center_b
 
     @center.setter
     def center(self, c):
-        self._center = _as_center(c, "center")
+        self._center, self._center_b = _as_points_or_point(c, "center")
 
     @staticmethod
     def sigma_d_for_radius(radius: float, n: int) -> np.ndarray:
@@ -611,6 +850,31 @@ class Circle(Task):
 
     def _active_vehicles(self, s, e, tolerance):
         return np.abs(e) > tolerance
+
+    # batches: d (B, n, 2) = p - c (0 for dead robots), s2 = |d_i|^2, inv damped 1 / s2
+    def _prepare_b(self, p, alive, shared):
+        g = _batch(p, alive, shared)
+        d = g.masked(p - _batch_point(self._center, self._center_b, g.B, "center"))
+        s2 = np.einsum("bij,bij->bi", d, d)
+        return _BState(g, d=d, s2=s2, inv=self._inv_sq_b(s2))
+
+    def _m_b(self, s):
+        return s.n
+
+    def _rows_b(self, s):
+        return s.g.rows_robot(1)
+
+    def _value_b(self, s):
+        return 0.5 * s.s2
+
+    def _pinv_b(self, s, x):
+        return s.d * (x * s.inv)[:, :, None]
+
+    def _null_b(self, s, v):
+        return v - s.d * (np.einsum("bij,bij->bi", s.d, v) * s.inv)[:, :, None]
+
+    def _active_vehicles_b(self, s, e, tolerance):
+        return (np.abs(e) > tolerance) & s.alive
 
 
 def _cycled(a: np.ndarray, shift: int) -> np.ndarray:
@@ -648,12 +912,12 @@ class Perimeter(Task):
 
     @property
     def target(self) -> np.ndarray:
-        """Point the robots are ordered around, (2,) in m (set by copy)."""
-        return self._target
+        """Point the robots are ordered around, (2,) in m, or one per env (B, 2) (set by copy)."""
+        return self._target if self._target_b is None else self._target_b
 
     @target.setter
     def target(self, c):
-        self._target = _as_center(c, "target")
+        self._target, self._target_b = _as_points_or_point(c, "target")
 
     @staticmethod
     def sigma_d_for_window(window: float, n: int) -> np.ndarray:
@@ -692,6 +956,52 @@ class Perimeter(Task):
     def _jacobian(self, s):
         return s.row.reshape(1, -1).copy()
 
+    # batches: each env's polygon joins its alive robots in angle order (the dead sort last)
+    def _prepare_b(self, p, alive, shared):
+        g = _batch(p, alive, shared)
+        B, n = g.B, g.n
+        rel = p - _batch_point(self._target, self._target_b, B, "target")
+        ang = np.arctan2(rel[:, :, 1], rel[:, :, 0])
+        if not g.full:
+            ang = np.where(alive, ang, np.inf)
+        order = np.argsort(ang, axis=1, kind="stable")[:, :, None]  # alive robots first, by angle
+        q = np.take_along_axis(p, order, axis=1)
+        j = np.arange(n)
+        k = np.maximum(g.count, 1)[:, None]  # the polygon of env b has count[b] corners
+        prev = ((j - 1) % k)[:, :, None]
+        side = q - np.take_along_axis(q, prev, axis=1)  # side_j = p_kj - p_kj-1
+        corner = (j < g.count[:, None])[:, :, None]
+        if not g.full:
+            side = np.where(corner, side, 0.0)
+        sx, sy = side[:, :, 0], side[:, :, 1]
+        length = np.sqrt(sx * sx + sy * sy)
+        lb = length[:, :, None]
+        u = np.divide(side, lb, out=np.zeros_like(side), where=lb > 0)
+        nxt = ((j + 1) % k)[:, :, None]
+        row_sorted = u - np.take_along_axis(u, nxt, axis=1)  # u_j - u_j+1
+        if not g.full:
+            row_sorted = np.where(corner, row_sorted, 0.0)
+        row = np.empty_like(row_sorted)
+        np.put_along_axis(row, order, row_sorted, axis=1)
+        inv = self._inv_sq_b(np.einsum("bij,bij->b", row, row))
+        return _BState(g, row=row, length=length.sum(axis=1), inv=inv)
+
+    def _m_b(self, s):
+        return 1
+
+    def _rows_b(self, s):
+        return s.g.rows_env(1)
+
+    def _value_b(self, s):
+        return s.length[:, None].copy()
+
+    def _pinv_b(self, s, x):
+        return s.row * (x[:, 0] * s.inv)[:, None, None]
+
+    def _null_b(self, s, v):
+        jv = np.einsum("bij,bij->b", s.row, v)
+        return v - s.row * (jv * s.inv)[:, None, None]
+
 
 class MoveToGoal(Task):
     r"""Move to goal (3.4.2): :math:`\sigma = p`, :math:`J = I`, so :math:`v = \dot p_d + \Lambda(p_d - p)`.
@@ -728,3 +1038,26 @@ class MoveToGoal(Task):
 
     def _active_vehicles(self, p, e, tolerance):
         return np.linalg.norm(e.reshape(-1, 2), axis=1) > tolerance
+
+    # batches: slot i holds robot i's two rows (missing when it is dead)
+    def _prepare_b(self, p, alive, shared):
+        return _batch(p, alive, shared)
+
+    def _m_b(self, s):
+        return 2 * s.n
+
+    def _rows_b(self, s):
+        return s.rows_robot(2)
+
+    def _value_b(self, s):
+        return s.masked(s.p).reshape(s.B, 2 * s.n).copy()
+
+    def _pinv_b(self, s, x):
+        return s.masked(x.reshape(s.B, s.n, 2)).copy()
+
+    def _null_b(self, s, v):
+        return np.zeros_like(v) if s.full else np.where(s.am, 0.0, v)
+
+    def _active_vehicles_b(self, s, e, tolerance):
+        e = e.reshape(s.B, s.n, 2)
+        return (np.sqrt(e[:, :, 0] * e[:, :, 0] + e[:, :, 1] * e[:, :, 1]) > tolerance) & s.alive
