@@ -56,10 +56,11 @@ KHEPERA = UnicycleLimits()
 
 def point_offset_control(u, theta, offset):
     """Point-offset heading control (ref. [95]): planar reference ``u`` (n, 2) m/s and headings
-    ``theta`` (n,) rad to linear ``v`` (n,) m/s and angular ``omega`` (n,) rad/s; ``offset`` b > 0 m."""
+    ``theta`` (n,) rad to linear ``v`` (n,) m/s and angular ``omega`` (n,) rad/s; ``offset`` b > 0 m.
+    Leading batch axes broadcast: ``u`` (..., n, 2) with ``theta`` (..., n)."""
     c, s = np.cos(theta), np.sin(theta)
-    v = c * u[:, 0] + s * u[:, 1]
-    omega = (c * u[:, 1] - s * u[:, 0]) / offset
+    v = c * u[..., 0] + s * u[..., 1]
+    omega = (c * u[..., 1] - s * u[..., 0]) / offset
     return v, omega
 
 

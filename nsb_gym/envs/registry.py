@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import importlib
 
-__all__ = ["MISSIONS", "GYM_IDS", "load", "register_all"]
+__all__ = ["MISSIONS", "GYM_IDS", "BATCHED", "load", "register_all"]
 
 #: mission name -> Gymnasium id (the module is ``nsb_gym.envs.<name>_v0``)
 MISSIONS = {
@@ -18,6 +18,9 @@ MISSIONS = {
     "escort": "nsb_gym/Escort-v0",
 }
 GYM_IDS = {v: k for k, v in MISSIONS.items()}
+#: missions whose module has the native batched ``VectorEnv`` (``gym.make_vec``'s
+#: ``vector_entry_point``); the others vectorize through Gymnasium's sync vector env
+BATCHED = ("barycenter_variance",)
 
 
 def load(name: str):
@@ -36,4 +39,6 @@ def register_all() -> None:
     for name, gid in MISSIONS.items():
         if gid in gymnasium.registry:
             continue
-        gymnasium.register(id=gid, entry_point=f"nsb_gym.envs.{name}_v0:GymEnv")
+        vec = f"nsb_gym.envs.{name}_v0:VectorEnv" if name in BATCHED else None
+        gymnasium.register(id=gid, entry_point=f"nsb_gym.envs.{name}_v0:GymEnv",
+                           vector_entry_point=vec)

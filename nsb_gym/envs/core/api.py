@@ -7,7 +7,7 @@ from pettingzoo.utils.conversions import aec_wrapper_fn
 from .centralized import CentralizedEnv
 from .parallel import NSBParallelEnv
 
-__all__ = ["mission_api"]
+__all__ = ["mission_api", "vector_api"]
 
 
 def mission_api(scenario_cls, module_name: str):
@@ -29,3 +29,13 @@ def mission_api(scenario_cls, module_name: str):
     parallel_env.__doc__ = f"{scenario_cls.name} as a PettingZoo ParallelEnv (kwargs: the mission config)."
     parallel_env.__module__ = module_name
     return raw_env, gym_env, parallel_env, aec_wrapper_fn(parallel_env)
+
+
+def vector_api(batch_cls, module_name: str):
+    """The native batched Gymnasium class (``gym.make_vec``'s ``vector_entry_point``) of the
+    batched mission ``batch_cls``, named ``VectorEnv`` in ``module_name``."""
+    from .vector import NSBVectorEnv
+
+    doc = (batch_cls.__module__ and __import__(batch_cls.__module__, fromlist=["_"]).__doc__) or ""
+    return type("VectorEnv", (NSBVectorEnv,), {"scenario_cls": batch_cls, "__module__": module_name,
+                                               "__doc__": doc})

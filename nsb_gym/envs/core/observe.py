@@ -23,7 +23,8 @@ import numpy as np
 
 from ...controllers.obstacle import _DENSE_ROBOTS_MAX, segment_closest_points
 
-__all__ = ["obs_size", "build_observations", "pair_sq_distances", "kd_neighbours"]
+__all__ = ["obs_size", "build_observations", "build_observations_batch", "pair_sq_distances",
+           "kd_neighbours"]
 
 
 def obs_size(cfg, n_features: int) -> int:
@@ -161,3 +162,61 @@ def build_observations(sim, features: np.ndarray, expert: np.ndarray | None) -> 
     if rows is not out:
         out[alive] = rows
     return out
+
+
+def build_observations_batch(sim, features: np.ndarray, expert: np.ndarray | None) -> np.ndarray:
+    """Observation tensor (B, n_robots, obs_size) float32 of a :class:`BatchSim` from its
+    measured snapshot: every environment's rows as :func:`build_observations` lays them out (lost
+    robots' rows 0, neighbours and obstacles among the robots in the arena, nearest first)."""
+    from .batch_sim import pair_sq_distances_batch, segment_closest_points_batch
+
+    cfg, snap, lay = sim.cfg, sim.snap, sim.layout
+    B, n = snap.alive.shape
+    n_feat = features.shape[2]
+    out = np.zeros((B, n, obs_size(cfg, n_feat)))
+    alive = snap.alive
+    p = snap.positions
+    out[..., 0:2] = p
+    out[..., 2] = np.cos(snap.headings)
+    out[..., 3] = np.sin(snap.headings)
+    out[..., 4:6] = snap.velocities
+    out[..., 6] = 1.0
+    c = 7
+    out[..., c:c + n_feat] = features
+    c += n_feat
+    K, M = cfg.n_neighbours, cfg.n_obstacles
+    if K:
+        blk = out[..., c:c + 3 * K].reshape(B, n, K, 3)
+        kk = min(K, n - 1)
+        if kk > 0:
+            d2 = pair_sq_distances_batch(p, alive)
+            j = np.argsort(d2, axis=2, kind="stable")[:, :, :kk]
+            present = np.isfinite(np.take_along_axis(d2, j, axis=2))
+            q = np.take_along_axis(p[:, None, :, :], j[..., None], axis=2)  # (B, n, kk, 2)
+            blk[:, :, :kk, :2] = np.where(present[..., None], q - p[:, :, None, :], 0.0)
+            blk[:, :, :kk, 2] = present
+        c += 3 * K
+    if M:
+        parts = []
+        if lay.points.shape[0]:
+            parts.append(np.broadcast_to(lay.points, (B, n) + lay.points.shape) - p[:, :, None, :])
+        if lay.segments.shape[0]:
+            parts.append(segment_closest_points_batch(p, lay.segments) - p[:, :, None, :])
+        if snap.ball is not None:
+            parts.append(snap.ball[:, None, None, :] - p[:, :, None, :])
+        if parts:
+            rel = parts[0] if len(parts) == 1 else np.concatenate(parts, axis=2)
+            blk = out[..., c:c + 3 * M].reshape(B, n, M, 3)
+            mm = min(M, rel.shape[2])
+            if rel.shape[2] == 1:
+                blk[:, :, 0, :2] = rel[:, :, 0]
+            else:
+                d2 = np.einsum("bijk,bijk->bij", rel, rel)
+                j = np.argsort(d2, axis=2, kind="stable")[:, :, :mm]
+                blk[:, :, :mm, :2] = np.take_along_axis(rel, j[..., None], axis=2)
+            blk[:, :, :mm, 2] = 1.0
+        c += 3 * M
+    if expert is not None:
+        out[..., c:c + 2] = expert
+    out[~alive] = 0.0
+    return out.astype(np.float32)

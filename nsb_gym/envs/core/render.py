@@ -58,29 +58,43 @@ class Renderer:
         return max(1, int(round(r * self.scale)))
 
     def draw(self, sim, scenario):
-        """Render one frame; returns it as an array (rgb) or None (human)."""
+        """Render one frame of a single-env sim; returns it as an array (rgb) or None (human)."""
+        extras = scenario.draw_extras()
+        if "circle" in extras and extras["circle"][1] is None and hasattr(scenario, "radius"):
+            extras["circle"] = (extras["circle"][0], scenario.radius(int(sim.alive.sum())))
+        safe = getattr(getattr(scenario, "obstacle", None), "robot_safe_distance", None)
+        ball = sim.ball_position
+        return self._frame(sim.points, sim.point_radius, sim.segments, sim.segment_radius, extras,
+                           ball, sim.world.ball_radius if ball is not None else 0.0,
+                           sim.true_positions, sim.true_headings, safe, sim.cfg.robot_radius)
+
+    def draw_batch(self, sim, scenario, b: int):
+        """Render environment ``b`` of a :class:`~nsb_gym.envs.core.batch_sim.BatchSim` through
+        the scenario's declared hooks (``layout``, ``draw_extras``, ``safety_radius``)."""
+        lay, snap = sim.layout, sim.true_snap
+        a = snap.alive[b]
+        ball = None if snap.ball is None else snap.ball[b]
+        return self._frame(lay.points, lay.point_radius, lay.segments, lay.segment_radius,
+                           scenario.draw_extras(b), ball, lay.ball or 0.0, snap.positions[b][a],
+                           snap.headings[b][a], scenario.safety_radius, sim.cfg.robot_radius)
+
+    def _frame(self, points, point_radius, segments, segment_radius, extras, ball, ball_radius,
+               p, th, safe, rr):
         pg, s = self.pg, self.surface
         s.fill(_BG)
-        x0, y0, x1, y1 = self.arena
         pg.draw.rect(s, _WALL, pg.Rect(0, 0, *self.size), 2)
-        for pt in sim.points:
-            pg.draw.circle(s, _OBST, self._px(pt), self._r(sim.point_radius))
-        for a, b in sim.segments:
-            pg.draw.line(s, _OBST, self._px(a), self._px(b), max(2, self._r(2 * sim.segment_radius)))
-        extras = scenario.draw_extras()
+        for pt in points:
+            pg.draw.circle(s, _OBST, self._px(pt), self._r(point_radius))
+        for a, b in segments:
+            pg.draw.line(s, _OBST, self._px(a), self._px(b), max(2, self._r(2 * segment_radius)))
         if "slots" in extras:
             for q in extras["slots"]:
                 pg.draw.circle(s, _SLOT, self._px(q), self._r(0.015), 1)
         if "circle" in extras:
             c, r = extras["circle"]
-            if r is None and hasattr(scenario, "radius"):
-                r = scenario.radius(int(sim.alive.sum()))
             pg.draw.circle(s, _SLOT, self._px(c), self._r(r), 1)
-        if sim.ball_position is not None:
-            pg.draw.circle(s, _BALL, self._px(sim.ball_position), self._r(sim.world.ball_radius))
-        p, th = sim.true_positions, sim.true_headings
-        safe = getattr(getattr(scenario, "obstacle", None), "robot_safe_distance", None)
-        rr = sim.cfg.robot_radius
+        if ball is not None:
+            pg.draw.circle(s, _BALL, self._px(ball), self._r(ball_radius))
         for q, t in zip(p, th):
             if safe:
                 pg.draw.circle(s, (235, 200, 170), self._px(q), self._r(safe / 2), 1)

@@ -35,12 +35,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...controllers import AxisVariance, Barycenter
+from ..core.batch_scenario import BatchScenario, Layout, batch_norm
 from ..core.config import GroundConfig
 from ..core.geometry import norm, obstacle_violation, sample_positions
 from ..core.scenario import Scenario
 from ..core.supervisor import ObstacleLevels
 
-__all__ = ["BarycenterVarianceConfig", "BarycenterVarianceScenario"]
+__all__ = ["BarycenterVarianceConfig", "BarycenterVarianceScenario", "BarycenterVarianceBatch"]
 
 
 @dataclass(frozen=True)
@@ -135,4 +136,77 @@ class BarycenterVarianceScenario(Scenario):
             m.errors["variance"] < self.cfg.success_variance * np.sqrt(2)
 
     def draw_extras(self):
+        return {"target": self.sigma_b}
+
+
+class BarycenterVarianceBatch(BatchScenario):
+    """Mission 1 hooks on a batch of B environments (see the module docstring)."""
+
+    name = BarycenterVarianceScenario.name
+    config_cls = BarycenterVarianceConfig
+    variant_defaults = BarycenterVarianceScenario.variant_defaults
+    n_features = 4
+    reward_weights = BarycenterVarianceScenario.reward_weights
+    error_scales = BarycenterVarianceScenario.error_scales
+
+    def __init__(self, cfg, n_envs=1):
+        super().__init__(cfg, n_envs)
+        self.levels = ObstacleLevels(cfg, points=np.asarray(cfg.obstacles, float).reshape(-1, 2))
+        self.barycenter = Barycenter(gain=cfg.gain_barycenter)
+        self.variance = AxisVariance(gain=cfg.gain_variance)
+        self.sigma_b = np.asarray(cfg.barycenter, float)
+        self._box = BarycenterVarianceScenario.start_box(self)
+        self._levels = np.array([v for _, v in cfg.schedule], float)
+        self._starts = np.array([t for t, _ in cfg.schedule], float)
+
+    def layout(self):
+        pts = np.asarray(self.cfg.obstacles, float).reshape(-1, 2)
+        return Layout(self.arena(), points=pts, point_radius=0.02 if pts.shape[0] else 0.0)
+
+    def arena(self):
+        return BarycenterVarianceScenario.arena(self)
+
+    def start_box(self):
+        """Start box (see :meth:`BarycenterVarianceScenario.start_box`)."""
+        return self._box
+
+    def initial_state(self, rng):
+        cfg = self.cfg
+        p = sample_positions(rng, cfg.n_robots, self._box, 0.2)
+        return p, rng.uniform(-np.pi, np.pi, cfg.n_robots), None
+
+    def sigma_v(self, t: np.ndarray) -> np.ndarray:
+        """Desired per-axis variance (B, 2) m^2 at the envs' times ``t`` (B,)."""
+        if self.cfg.variant != "schedule":
+            return np.broadcast_to(np.asarray(self.cfg.variance, float), (t.shape[0], 2))
+        # the last level whose start is <= t (the first level before every start)
+        k = np.maximum(np.searchsorted(self._starts, t, side="right") - 1, 0)
+        return np.repeat(self._levels[k][:, None], 2, axis=1)
+
+    def stack(self, snap):
+        return self.levels.rows() + [(self.barycenter, self.sigma_b),
+                                     (self.variance, self.sigma_v(snap.time))]
+
+    def _e(self, snap):
+        return self.per_snapshot(snap, self._errors_of)
+
+    def _errors_of(self, snap):
+        p, a = snap.positions, snap.alive
+        return (self.sigma_b - self.barycenter.value(p, alive=a),
+                self.sigma_v(snap.time) - self.variance.value(p, alive=a))
+
+    def errors(self, snap):
+        eb, ev = self._e(snap)
+        return {"obstacle": self.obstacle_violation(snap), "barycenter": batch_norm(eb),
+                "variance": batch_norm(ev)}
+
+    def agent_features(self, snap):
+        eb, ev = self._e(snap)
+        return self.pack_features(snap, eb, ev)
+
+    def success(self, m):
+        return (m.errors["barycenter"] < self.cfg.success_barycenter) & \
+            (m.errors["variance"] < self.cfg.success_variance * np.sqrt(2))
+
+    def draw_extras(self, b):
         return {"target": self.sigma_b}

@@ -1,0 +1,205 @@
+"""The hook surface of a batched mission: B environments of one mission, one object.
+
+A mission is a :class:`BatchScenario` subclass plus a frozen config dataclass. Every hook sees
+the whole batch: a :class:`~nsb_gym.envs.core.batch_sim.BatchSnapshot` with (B, n, ...) arrays
+and ``alive`` (B, n), and returns (B, ...) arrays. Missions reach the world only through the sim
+API of :class:`~nsb_gym.envs.core.batch_sim.BatchSim` (``remove_robot``, ``restore_robot``,
+``push_ball``, ``refresh``, ``time``, ``snap``); the renderer, the demo, the envs and the
+wrappers read only the hooks declared here.
+
+Hooks:
+
+* ``layout()``: the static world shared by every environment (:class:`Layout`);
+* ``initial_state(rng)``: one environment's start (positions (n, 2), headings (n,), ball (2,)
+  or None), drawn from that environment's generator;
+* ``reset(envs)``: the mission state of the environments ``envs`` (B,) bool back to its start;
+* ``events(sim, envs)``: the mission schedule (robot loss, pushes, switches) of those envs;
+* ``ball_script(times)``: scripted ball velocities (k, B, 2), NaN where the ball rolls freely;
+* ``stack(snap)``: the NSB task stack, highest priority first, with per-env desired values;
+* ``errors(snap)``: task errors by priority, name -> (B,) (the same names every step);
+* ``agent_features(snap)``: per-agent mission features (B, n, k) (:meth:`pack_features`);
+* ``reward(m)`` (B,), ``agent_rewards(m)`` (B, n) or None, ``success(m)`` (B,) bool and
+  ``terminated(m)`` (B,) bool, from the once-per-step metrics;
+* ``target(snap)``: the escorted target (B, 2) or None; ``safety_radius``: the robots' safe
+  distance (drawn by the renderer); ``draw_extras(b)``: what the renderer adds for env b.
+
+The base holds the plumbing a mission would otherwise repeat: the per-snapshot memo, the
+obstacle-violation metric of the supervisor's closest level, and the feature packing.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ...controllers.obstacle import KIND_ROBOT
+
+__all__ = ["BatchScenario", "Layout", "batch_norm"]
+
+
+@dataclass(frozen=True)
+class Layout:
+    """The static world of a mission, the same in every environment of a batch.
+
+    Attributes:
+        arena: walls (xmin, ymin, xmax, ymax) m.
+        points: (k, 2) round obstacles m, of radius ``point_radius`` m.
+        segments: (k, 2, 2) segment obstacles m, of radius ``segment_radius`` m.
+        ball: the ball's radius m, or None (no ball).
+    """
+
+    arena: tuple
+    points: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    point_radius: float = 0.0
+    segments: np.ndarray = field(default_factory=lambda: np.zeros((0, 2, 2)))
+    segment_radius: float = 0.005
+    ball: float | None = None
+
+
+def batch_norm(x: np.ndarray) -> np.ndarray:
+    """Euclidean norm of each environment's entries: (B, ...) -> (B,)."""
+    x = x.reshape(x.shape[0], -1)
+    return np.sqrt(np.einsum("bi,bi->b", x, x))
+
+
+class BatchScenario(ABC):
+    """Base class of a batched mission; see the module docstring for the hooks.
+
+    Args:
+        cfg: the mission's config.
+        n_envs: B, environments in the batch.
+    """
+
+    #: mission name, also the module name ``nsb_gym.envs.<name>_v0``
+    name = "scenario"
+    #: the mission's frozen config dataclass
+    config_cls = None
+    #: per-variant defaults applied before user kwargs
+    variant_defaults: dict = {}
+    #: number of per-agent mission features
+    n_features = 0
+    #: reward weight and scale of each task error (default reward)
+    reward_weights: dict = {}
+    error_scales: dict = {}
+
+    def __init__(self, cfg, n_envs: int = 1):
+        self.cfg = cfg
+        self.n_envs = int(n_envs)
+        self._memo = []  # [(snapshot, {key: value})] of the two latest snapshots
+
+    # plumbing ------------------------------------------------------------------------------
+    def per_snapshot(self, snap, compute, *state):
+        """``compute(snap)``, evaluated once per snapshot and value of ``state`` (mission state
+        it also reads); the measured and the true snapshot are both kept. The value is shared:
+        callers must not modify it."""
+        for s, cache in self._memo:
+            if s is snap:
+                break
+        else:
+            cache = {}
+            self._memo = [(snap, cache)] + self._memo[:1]
+        key = (compute.__name__, state)
+        if key not in cache:
+            cache[key] = compute(snap)
+        return cache[key]
+
+    def obstacle_violation(self, snap) -> np.ndarray:
+        """(B,) largest intrusion ``max(0, d - |p_i - p_o|)`` m into the safe distance of the
+        supervisor's closest obstacle level (``self.levels``), 0 while the distance is kept."""
+        task = self.levels.closest
+        c = task.closest(snap.positions, alive=snap.alive)
+        if task.robot_safe_distance == task.safe_distance:
+            gap = task.safe_distance - c.dist
+        else:
+            gap = np.where(c.kind == KIND_ROBOT, task.robot_safe_distance,
+                           task.safe_distance) - c.dist
+        gap = np.where(snap.alive, gap, -np.inf)
+        return np.fmax.reduce(gap, axis=1, initial=0.0)
+
+    def pack_features(self, snap, *blocks) -> np.ndarray:
+        """Per-agent features (B, n, k) from blocks that are shared by the agents of an env
+        (B, c) or per agent (B, n, c) (or (B, n) for one column); lost robots' rows are 0."""
+        B, n = snap.alive.shape
+        cols = []
+        for blk in blocks:
+            blk = np.asarray(blk, dtype=np.float64)
+            if blk.ndim == 1:
+                blk = blk[:, None, None]
+            elif blk.ndim == 2:
+                blk = blk[:, None, :] if blk.shape != (B, n) else blk[..., None]
+            cols.append(np.broadcast_to(blk, (B, n, blk.shape[-1])))
+        out = np.concatenate(cols, axis=2) if cols else np.zeros((B, n, 0))
+        return np.where(snap.alive[..., None], out, 0.0)
+
+    # hooks ---------------------------------------------------------------------------------
+    @abstractmethod
+    def layout(self) -> Layout:
+        """Mission hook (see the module docstring)."""
+
+    @abstractmethod
+    def initial_state(self, rng: np.random.Generator):
+        """Mission hook (see the module docstring)."""
+
+    def reset(self, envs: np.ndarray) -> None:
+        """Mission state of the environments ``envs`` back to the start; default: none."""
+
+    def events(self, sim, envs: np.ndarray) -> None:
+        """Mission schedule of the environments ``envs``; default: none."""
+
+    def ball_script(self, times: np.ndarray):
+        """Scripted ball velocities (k, B, 2) m/s at the sub-step times (B, k), NaN where the
+        ball rolls freely; default: None (always free)."""
+        return None
+
+    @abstractmethod
+    def stack(self, snap) -> list:
+        """Mission hook (see the module docstring)."""
+
+    @abstractmethod
+    def errors(self, snap) -> dict:
+        """Mission hook (see the module docstring)."""
+
+    @abstractmethod
+    def agent_features(self, snap) -> np.ndarray:
+        """Mission hook (see the module docstring)."""
+
+    def reward(self, m) -> np.ndarray:
+        """Default shaping (B,): ``-sum_k w_k e_k / s_k - contact_penalty * new_contacts`` with
+        the weights ``reward_weights`` (higher priority, larger weight) and scales
+        ``error_scales``."""
+        r = np.zeros(self.n_envs)
+        for name, e in m.errors.items():
+            r -= self.reward_weights.get(name, 0.0) * e / self.error_scales.get(name, 1.0)
+        return r - self.cfg.contact_penalty * m.new_contacts
+
+    def agent_rewards(self, m):
+        """Optional per-agent rewards (B, n); default None (the team reward for every agent)."""
+        return None
+
+    @abstractmethod
+    def success(self, m) -> np.ndarray:
+        """Mission hook (see the module docstring)."""
+
+    def terminated(self, m) -> np.ndarray:
+        """(B,) bool, episodes that end early; default: never (missions truncate)."""
+        return np.zeros(self.n_envs, dtype=bool)
+
+    def target(self, snap):
+        """The escorted target (B, 2) m, or None (no target in this mission)."""
+        return None
+
+    @property
+    def safety_radius(self) -> float:
+        """The robots' safe distance m (the renderer draws half of it around each robot)."""
+        return float(self.levels.closest.robot_safe_distance)
+
+    def arena(self):
+        """Walls (xmin, ymin, xmax, ymax) m; default: the config's ``arena``."""
+        return self.cfg.arena
+
+    def draw_extras(self, b: int) -> dict:
+        """Geometry the renderer adds for environment ``b``: {'target': (2,), 'slots': (n, 2),
+        'circle': (centre (2,), radius)}."""
+        return {}

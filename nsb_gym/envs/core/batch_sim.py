@@ -1,0 +1,377 @@
+"""The batched simulation core: B environments of one mission stepped together.
+
+:class:`BatchSim` runs B copies of a mission in one :class:`~nsb_gym.envs.core.batch_world.BatchWorld`
+(one Pymunk space, each environment in its own region) with one embodiment object for the whole
+batch (:mod:`nsb_gym.envs.core.embodiment`) and a batched scenario
+(:class:`~nsb_gym.envs.core.batch_scenario.BatchScenario`). Every array has a leading B:
+positions (B, n, 2), ``alive`` (B, n) with lost robots kept in their slots.
+
+Each environment keeps its own :class:`numpy.random.Generator`, clock, command schedule, command
+queue and mission schedule, and draws its noise from its own generator in the single
+environment's order, so environment b of a batch replays a single environment seeded the same way.
+
+Control loop of one step (period ``dt``, default 0.1 s), the same for every embodiment:
+
+1. the action of each robot is a planar reference in [-1, 1]^2 scaled by ``max_speed``, norm
+   saturated at ``max_speed``; lost robots' actions are ignored (zeroed);
+2. the command link: ``packet_loss`` keeps a robot's previous command, ``command_delay`` holds
+   commands back by whole steps, and ``command_period`` sets when a new command reaches the
+   robots (:meth:`Embodiment.latch`, with the measured heading held over the period);
+3. the embodiment turns the commands into the body velocities of the ``n_substeps`` physics
+   sub-steps (:meth:`Embodiment.substeps`), which the world imposes;
+4. the state is read back, each environment's measured snapshot drawn, the mission schedule
+   runs, and the :class:`BatchMetrics` are computed once for the batch.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ...controllers import METHODS, combine
+from .batch_world import BatchWorld
+from .embodiment import make_embodiment
+
+__all__ = ["BatchSim", "BatchSnapshot", "BatchMetrics"]
+
+
+@dataclass(frozen=True)
+class BatchSnapshot:
+    """The state the controllers see, for B environments (measured: with noise if enabled).
+
+    Attributes:
+        time: (B,) s.
+        positions: (B, n, 2) m; lost robots' slots hold their last values (ignored).
+        headings: (B, n) rad.
+        velocities: (B, n, 2) m/s.
+        alive: (B, n) bool, robots in the arena.
+        ball: (B, 2) ball positions m, or None (no ball in this mission).
+        ball_velocity: (B, 2) m/s, or None.
+    """
+
+    time: np.ndarray
+    positions: np.ndarray
+    headings: np.ndarray
+    velocities: np.ndarray
+    alive: np.ndarray
+    ball: np.ndarray | None
+    ball_velocity: np.ndarray | None
+
+
+@dataclass(frozen=True)
+class BatchMetrics:
+    """Per-step metrics of B environments, computed once after physics.
+
+    Attributes:
+        time: (B,) s.
+        errors: task error norms by priority, name -> (B,) float (of the true state).
+        new_contacts: (B,) contacts begun during this step.
+        collisions: (B,) cumulative contacts of the episode.
+        min_separation: (B,) smallest surface-to-surface gap between two robots or a robot and
+            an obstacle or the ball, m (walls excluded; inf if nothing).
+        success: (B,) bool, whether the mission's goal state holds.
+    """
+
+    time: np.ndarray
+    errors: dict
+    new_contacts: np.ndarray
+    collisions: np.ndarray
+    min_separation: np.ndarray
+    success: np.ndarray
+
+    def env(self, b: int) -> dict:
+        """Environment ``b``'s metrics as Python scalars (the single-env info form)."""
+        return {"task_errors": {k: float(v[b]) for k, v in self.errors.items()},
+                "collisions": int(self.collisions[b]), "new_contacts": int(self.new_contacts[b]),
+                "min_separation": float(self.min_separation[b]), "success": bool(self.success[b]),
+                "sim_time": float(self.time[b])}
+
+
+def _saturate_rows(v, max_speed):
+    """Per-robot norm saturation of (B, n, 2) at a scalar ``max_speed`` (rows within the limit
+    scaled by exactly 1)."""
+    norm = np.sqrt(np.einsum("...j,...j->...", v, v))
+    over = norm > max_speed
+    if not over.any():
+        return v
+    scale = np.minimum(1.0, np.divide(max_speed, norm, out=np.ones_like(norm), where=over))
+    return v * scale[..., None]
+
+
+class BatchSim:
+    """B environments of one mission (see the module docstring).
+
+    Args:
+        scenario: the batched mission (its ``cfg`` is the config; its ``n_envs`` is B).
+    """
+
+    def __init__(self, scenario):
+        self.scenario = scenario
+        self.cfg = cfg = scenario.cfg
+        self.B, self.n = scenario.n_envs, cfg.n_robots
+        self.rngs = [np.random.default_rng() for _ in range(self.B)]
+        self.embodiment = make_embodiment(cfg, self.B, self.n)
+        self.layout = scenario.layout()
+        self.world = None
+        self.time = np.zeros(self.B)
+        self.steps = np.zeros(self.B, dtype=np.int64)
+        self.snap = self.true_snap = self.metrics = None
+        self.expert_states = None
+        self._all = np.ones(self.B, dtype=bool)
+        self._command_state()
+
+    # ------------------------------------------------------------------ reset
+    def reset(self, rngs=None, envs=None):
+        """Start new episodes in the environments ``envs`` (B,) bool (None: all), with the
+        generators ``rngs`` (a list of B, entries of other envs ignored; None: keep each env's).
+
+        A reset of every environment rebuilds the physics world, as a single environment does;
+        a partial reset (autoreset) puts the chosen environments back in place."""
+        B, n, cfg = self.B, self.n, self.cfg
+        envs = self._all if envs is None else np.asarray(envs, dtype=bool)
+        if rngs is not None:
+            for b in np.flatnonzero(envs):
+                self.rngs[b] = rngs[b]
+        idx = np.flatnonzero(envs)
+        pos = np.zeros((B, n, 2))
+        head = np.zeros((B, n))
+        ball = np.zeros((B, 2)) if self.layout.ball is not None else None
+        for b in idx:
+            p, h, q = self.scenario.initial_state(self.rngs[b])
+            pos[b], head[b] = p, h
+            if ball is not None:
+                ball[b] = q
+        full = self.world is None or envs.all()
+        if full:
+            self._build_world(pos, head, ball)
+        else:
+            self.world.reset_envs(envs, pos, head, ball)
+        self.time[envs] = 0.0
+        self.steps[envs] = 0
+        self.embodiment.clear(np.broadcast_to(envs[:, None], (B, n)))
+        self.last_u[envs] = 0.0
+        self.queue[:, envs] = 0.0
+        self.next_cmd_time[envs] = 0.0
+        self.collisions_prev[envs] = 0
+        self.scenario.reset(envs)
+        self.refresh(envs)
+        self.scenario.events(self, envs)
+        # a partial reset keeps the other envs' contacts of this step
+        new = np.zeros(B, dtype=np.int64)
+        if not full and self.metrics is not None:
+            new = np.where(envs, 0, self.metrics.new_contacts)
+        self.metrics = self._metrics(new)
+        return self.snap
+
+    def _build_world(self, pos, head, ball):
+        cfg, lay = self.cfg, self.layout
+        w = BatchWorld(self.B, dt_physics=cfg.dt_physics, robot_radius=cfg.robot_radius,
+                       region=lay.arena)
+        w.add_walls(lay.arena)
+        if lay.points.shape[0]:
+            w.add_points(lay.points, lay.point_radius)
+        if lay.segments.shape[0]:
+            w.add_segments(lay.segments, lay.segment_radius)
+        w.add_robots(pos, head)
+        if ball is not None:
+            w.add_ball(ball, radius=lay.ball)
+        self.world = w
+
+    def _command_state(self):
+        B, n = self.B, self.n
+        self.last_u = np.zeros((B, n, 2))
+        self.queue = np.zeros((self.cfg.command_delay, B, n, 2))
+        self.next_cmd_time = np.zeros(B)
+        self.collisions_prev = np.zeros(B, dtype=np.int64)
+
+    # ------------------------------------------------------------------ the sim API missions use
+    @property
+    def alive(self) -> np.ndarray:
+        """(B, n) bool: robots currently in the arena."""
+        return self.world.alive
+
+    def remove_robot(self, b: int, i: int) -> None:
+        """Take robot ``i`` of environment ``b`` out of the arena (a lost robot)."""
+        self.world.remove_robot(b, i)
+
+    def restore_robot(self, b: int, i: int, position, heading) -> None:
+        """Put robot ``i`` of environment ``b`` back at ``position`` (2,) m with ``heading``."""
+        self.world.restore_robot(b, i, position, heading)
+
+    def push_ball(self, b: int, velocity) -> None:
+        """Give environment ``b``'s ball ``velocity`` (2,) m/s (a push by hand)."""
+        self.world.push_ball(b, velocity)
+
+    @property
+    def ball_position(self):
+        """(B, 2) true ball positions m, or None."""
+        return self.true_snap.ball
+
+    # ------------------------------------------------------------------ state
+    def refresh(self, envs=None):
+        """Read the world and draw a new measured snapshot for the environments ``envs`` (B,)
+        bool (None: all; the others keep no fresh noise: they are about to be reset)."""
+        p, th, v, (bp, bv) = self.world.read()
+        self.true_positions, self.true_headings, self.velocities = p, th, v
+        alive = self.world.alive.copy()
+        self.true_snap = BatchSnapshot(self.time.copy(), p, th, v, alive, bp, bv)
+        cfg = self.cfg
+        if cfg.position_noise > 0 or cfg.heading_noise > 0:
+            mp, mth = p.copy(), th.copy()
+            envs = self._all if envs is None else envs
+            for b in np.flatnonzero(envs):
+                a = alive[b]
+                rng = self.rngs[b]
+                if cfg.position_noise > 0:
+                    mp[b, a] += rng.normal(0.0, cfg.position_noise, (int(a.sum()), 2))
+                if cfg.heading_noise > 0:
+                    mth[b, a] += rng.normal(0.0, cfg.heading_noise, int(a.sum()))
+            self.snap = BatchSnapshot(self.true_snap.time, mp, mth, v, alive, bp, bv)
+        else:
+            self.snap = self.true_snap
+
+    # ------------------------------------------------------------------ expert
+    def expert_velocities(self, method: str = "nsb") -> np.ndarray:
+        """Expert planar velocities (B, n, 2) m/s of ``method`` from the measured snapshot,
+        per-robot saturated at ``max_speed`` (lost robots 0)."""
+        if method not in METHODS:
+            raise ValueError(f"method: unknown expert method {method!r}; expected one of {METHODS}")
+        snap = self.snap
+        states = {}
+        v = combine(snap.positions, self.scenario.stack(snap), method, alive=snap.alive,
+                    _states=states)
+        self.expert_states = (snap, states)
+        return _saturate_rows(np.asarray(v, dtype=np.float64), self.cfg.max_speed)
+
+    def expert_actions(self, method: str = "nsb") -> np.ndarray:
+        """Expert actions (B, n, 2) in [-1, 1] (zeros for lost robots)."""
+        return self.expert_velocities(method) / self.cfg.max_speed
+
+    # ------------------------------------------------------------------ step
+    def step(self, actions: np.ndarray, envs=None) -> BatchMetrics:
+        """Advance one control period with ``actions`` (B, n, 2) in [-1, 1] (validated by the
+        caller). ``envs`` (B,) bool: the environments whose step counts (None: all); the others
+        (about to be reset) draw no random numbers and run no mission events."""
+        cfg, w = self.cfg, self.world
+        live = self._all if envs is None else envs
+        u = _saturate_rows(np.minimum(np.maximum(actions, -1.0), 1.0) * cfg.max_speed,
+                           cfg.max_speed)
+        if cfg.packet_loss > 0:
+            for b in np.flatnonzero(live):
+                lost = self.rngs[b].random(self.n) < cfg.packet_loss
+                u[b, lost] = self.last_u[b, lost]
+        alive = w.alive.copy()
+        dead = ~alive
+        if dead.any():
+            u[dead] = 0.0
+            self.embodiment.clear(dead)
+        self.last_u = u
+        if cfg.command_delay:
+            q = self.queue
+            out = q[0].copy()
+            q[:-1] = q[1:]
+            q[-1] = u
+            u = out
+        self._drive(u)
+        self.time = np.round(self.time + cfg.dt, 9)
+        self.steps += 1
+        self.refresh(live)
+        self.scenario.events(self, live)
+        total = w.contacts.sum(axis=1)
+        new = total - self.collisions_prev
+        self.collisions_prev = total
+        self.metrics = self._metrics(new)
+        return self.metrics
+
+    def _drive(self, u):
+        """The ``n_substeps`` physics steps of one period: commands latched on each env's
+        command schedule, body velocities from the embodiment, one world run."""
+        cfg, emb = self.cfg, self.embodiment
+        period = cfg.command_period or cfg.dt
+        dtp, k_sub = cfg.dt_physics, cfg.n_substeps
+        times = self.time[:, None] + np.arange(k_sub) * dtp  # (B, k)
+        first = np.full(self.B, k_sub)
+        nxt = self.next_cmd_time
+        for k in range(k_sub):
+            due = times[:, k] + 1e-9 >= nxt
+            if due.any():
+                first[due & (first == k_sub)] = k
+                nxt[due] += period
+        old = emb.commands()
+        latched = first < k_sub
+        if latched.any():
+            emb.latch(u, self.snap.headings, latched)
+        vel, omega = emb.substeps(old, first, self.true_headings, dtp, k_sub)
+        ball_v = self.scenario.ball_script(times) if self.layout.ball is not None else None
+        self.world.run(vel, omega, ball_v)
+
+    # ------------------------------------------------------------------ metrics
+    def min_separation(self) -> np.ndarray:
+        """(B,) smallest surface-to-surface gap (m) between two live robots or a robot and a
+        point obstacle, a segment obstacle or the ball; walls excluded; inf if nothing."""
+        p, alive, r = self.true_positions, self.true_snap.alive, self.cfg.robot_radius
+        lay = self.layout
+        best = np.full(self.B, np.inf)
+        if self.n > 1:
+            d2 = pair_sq_distances_batch(p, alive)
+            best = np.minimum(best, np.sqrt(d2.min(axis=(1, 2))) - 2 * r)
+        gaps = []
+        if lay.points.shape[0]:
+            gaps.append(_norms(p[:, :, None, :] - lay.points) - (r + lay.point_radius))
+        if lay.segments.shape[0]:
+            q = segment_closest_points_batch(p, lay.segments)
+            gaps.append(_norms(p[:, :, None, :] - q) - (r + lay.segment_radius))
+        if self.true_snap.ball is not None:
+            d = _norms(p - self.true_snap.ball[:, None, :])
+            gaps.append((d - (r + lay.ball))[..., None])
+        for g in gaps:
+            g = np.where(alive[..., None], g, np.inf)
+            best = np.minimum(best, g.min(axis=(1, 2)))
+        return best
+
+    def _metrics(self, new_contacts) -> BatchMetrics:
+        # task errors (and so reward and success) are those of the true state
+        errors = self.scenario.errors(self.true_snap)
+        m = BatchMetrics(self.time.copy(), errors, np.asarray(new_contacts),
+                         self.world.contacts.sum(axis=1), self.min_separation(),
+                         np.zeros(self.B, dtype=bool))
+        ok = np.asarray(self.scenario.success(m), dtype=bool)
+        return BatchMetrics(m.time, m.errors, m.new_contacts, m.collisions, m.min_separation, ok)
+
+    @property
+    def truncated(self) -> np.ndarray:
+        """(B,) bool: ``duration`` of simulated time has elapsed."""
+        return self.steps >= self.cfg.max_steps
+
+
+def _norms(diff):
+    """|diff| over the last axis as sqrt(dx * dx + dy * dy) (the arithmetic of every search)."""
+    dx, dy = diff[..., 0], diff[..., 1]
+    return np.sqrt(dx * dx + dy * dy)
+
+
+def pair_sq_distances_batch(p: np.ndarray, alive: np.ndarray) -> np.ndarray:
+    """(B, n, n) squared distances between the robots of each environment, inf on the diagonal
+    and for lost robots (dx^2 + dy^2, the arithmetic of the single environment's table)."""
+    x, y = p[..., 0], p[..., 1]
+    d2 = x[:, :, None] - x[:, None, :]
+    d2 *= d2
+    dy = y[:, :, None] - y[:, None, :]
+    dy *= dy
+    d2 += dy
+    n = p.shape[1]
+    d2[:, np.arange(n), np.arange(n)] = np.inf
+    if not alive.all():
+        pair = alive[:, :, None] & alive[:, None, :]
+        d2[~pair] = np.inf
+    return d2
+
+
+def segment_closest_points_batch(p: np.ndarray, seg: np.ndarray) -> np.ndarray:
+    """Closest point (B, n, k, 2) of each of the k shared segments (k, 2, 2) to each position
+    (B, n, 2) (the single :func:`~nsb_gym.controllers.obstacle.segment_closest_points`)."""
+    from ...controllers.obstacle import segment_closest_points
+
+    B, n = p.shape[:2]
+    return segment_closest_points(p.reshape(B * n, 2), seg).reshape(B, n, -1, 2)

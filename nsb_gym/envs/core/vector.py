@@ -1,0 +1,208 @@
+"""Native batched Gymnasium environment: ``gym.make_vec("nsb_gym/<Mission>-v0", num_envs=B)``.
+
+:class:`NSBVectorEnv` is a :class:`gymnasium.vector.VectorEnv` over one
+:class:`~nsb_gym.envs.core.batch_sim.BatchSim`: the B environments step in one physics space and
+one NumPy call per operation, not B times. Conventions (Gymnasium 1.x):
+
+* ``single_action_space``: ``Box(-1, 1, (2 n,), float32)``, robot i's planar velocity reference at
+  ``[2i, 2i+1]`` (as the centralized env); ``action_space`` is its batch, (B, 2 n). Entries of lost
+  robots are ignored. NaN, inf or a wrong shape raise ``ValueError``.
+* ``single_observation_space``: the centralized env's observation, (n * obs_dim,) float32.
+* Autoreset: ``metadata["autoreset_mode"]`` is ``AutoresetMode.NEXT_STEP``, the Gymnasium default:
+  the step after an episode ends resets that environment (its action is ignored) and returns its
+  first observation with reward 0 and ``terminated = truncated = False``.
+* Infos: a dict of arrays, one entry per env (``info["success"][b]``), with the ``_key`` masks of
+  Gymnasium's vector infos; ``info["task_errors"]`` is a dict of (B,) arrays.
+* Seeding: ``reset(seed=s)`` seeds env i with ``s + i``, as :class:`gymnasium.vector.SyncVectorEnv`
+  does, so env i replays the single env reset with seed ``s + i``; a list gives one seed per env.
+* ``expert_action(method)`` (B, 2 n) float32, ``positions`` (B, n, 2), ``alive`` (B, n);
+  ``render()`` draws env ``render_env`` (default 0).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from .base import RENDER_MODES
+from .batch_sim import BatchSim
+from .config import config_from_kwargs
+from .observe import build_observations_batch, obs_size
+
+__all__ = ["NSBVectorEnv"]
+
+
+class NSBVectorEnv(VectorEnv):
+    """B environments of one NSB mission, batched (see the module docstring).
+
+    Args:
+        num_envs: B.
+        render_mode: None, "rgb_array" or "human" (env ``render_env`` is drawn).
+        **kwargs: the mission config (as for the single envs).
+    """
+
+    scenario_cls = None  # set by each mission's module
+
+    metadata = {"render_modes": list(RENDER_MODES), "render_fps": 10,
+                "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(self, num_envs: int = 1, render_mode=None, **kwargs):
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ValueError(f"num_envs: expected an integer >= 1, got {num_envs!r}")
+        if render_mode is not None and render_mode not in RENDER_MODES:
+            raise ValueError(f"render_mode: expected one of {RENDER_MODES} or None, got {render_mode!r}")
+        sc = self.scenario_cls
+        self.config = config_from_kwargs(sc.config_cls, kwargs, sc.variant_defaults)
+        self.num_envs = int(num_envs)
+        self.scenario = sc(self.config, self.num_envs)
+        self.sim = BatchSim(self.scenario)
+        self.n_robots = n = self.config.n_robots
+        self.obs_dim = obs_size(self.config, self.scenario.n_features)
+        self.render_mode = render_mode
+        self.render_env = 0
+        self._renderer = None
+        self.metadata = dict(type(self).metadata, render_fps=round(1.0 / self.config.dt))
+        self.single_action_space = spaces.Box(-1.0, 1.0, (2 * n,), np.float32)
+        self.single_observation_space = spaces.Box(-np.inf, np.inf, (self.obs_dim * n,), np.float32)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self._autoreset = np.zeros(self.num_envs, dtype=bool)
+        self._started = False
+
+    # ------------------------------------------------------------------ typed state
+    @property
+    def positions(self) -> np.ndarray:
+        """(B, n, 2) true positions m (lost robots' slots: their last position)."""
+        return self.sim.true_positions.copy()
+
+    @property
+    def headings(self) -> np.ndarray:
+        """(B, n) true headings rad."""
+        return self.sim.true_headings.copy()
+
+    @property
+    def alive(self) -> np.ndarray:
+        """(B, n) bool, robots in the arena."""
+        return self.sim.alive.copy()
+
+    @property
+    def sim_time(self) -> np.ndarray:
+        """(B,) simulated time of each env, s."""
+        return self.sim.time.copy()
+
+    @property
+    def dt(self) -> float:
+        """Control period, s."""
+        return self.config.dt
+
+    # ------------------------------------------------------------------ API
+    def _seeds(self, seed):
+        B = self.num_envs
+        if seed is None:
+            return [None] * B
+        if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+            return [int(seed) + i for i in range(B)]
+        seeds = list(seed)
+        if len(seeds) != B:
+            raise ValueError(f"seed: expected an int, None or {B} seeds, got {len(seeds)}")
+        return seeds
+
+    def reset(self, *, seed=None, options=None):
+        """Reset every environment; env i seeded with ``seed + i`` (see the module docstring)."""
+        seeds = self._seeds(seed)
+        rngs = [seeding.np_random(s)[0] if (s is not None or not self._started) else r
+                for s, r in zip(seeds, self.sim.rngs)]
+        self.sim.reset(rngs)
+        self._started = True
+        self._autoreset[:] = False
+        return self._obs(), self._info()
+
+    def _check_actions(self, actions) -> np.ndarray:
+        a = np.asarray(actions, dtype=np.float64)
+        B, n = self.num_envs, self.n_robots
+        if a.shape != (B, 2 * n):
+            if a.shape == (B, n, 2):
+                a = a.reshape(B, 2 * n)
+            else:
+                raise ValueError(f"actions: expected shape ({B}, {2 * n}) (2 per robot and env), "
+                                 f"got {a.shape}")
+        if not np.isfinite(a).all():
+            bad = sorted(set(np.flatnonzero(~np.isfinite(a).all(axis=1)).tolist()))
+            raise ValueError(f"actions: contain NaN or inf (envs {bad})")
+        return a.reshape(B, n, 2)
+
+    def step(self, actions):
+        """Step every environment; those whose episode ended last step are reset instead."""
+        if not self._started:
+            raise RuntimeError("step() called before reset()")
+        a = self._check_actions(actions)
+        reset = self._autoreset
+        stepping = ~reset
+        m = self.sim.step(a, envs=stepping)
+        if reset.any():
+            self.sim.reset(envs=reset)
+            m = self.sim.metrics
+        rew = np.where(reset, 0.0, self.scenario.reward(m))
+        term = np.asarray(self.scenario.terminated(m), dtype=bool) & stepping
+        trunc = self.sim.truncated & stepping
+        self._autoreset = term | trunc
+        if self.render_mode == "human":
+            self.render()
+        return self._obs(), rew, term, trunc, self._info()
+
+    def expert_action(self, method: str = "nsb") -> np.ndarray:
+        """Expert actions (B, 2 n) float32 of ``method`` ("nsb", "layered", "motor_schema")."""
+        return self.sim.expert_actions(method).reshape(self.num_envs, -1).astype(np.float32)
+
+    # ------------------------------------------------------------------ pieces
+    def _obs(self) -> np.ndarray:
+        sim = self.sim
+        feats = self.scenario.agent_features(sim.snap)
+        expert = sim.expert_actions("nsb") if self.config.expert_in_obs else None
+        return build_observations_batch(sim, feats, expert).reshape(self.num_envs, -1)
+
+    def _info(self) -> dict:
+        m = self.sim.metrics
+        info = {
+            "task_errors": {k: np.asarray(v, dtype=np.float64) for k, v in m.errors.items()},
+            "collisions": m.collisions.astype(np.int64),
+            "new_contacts": np.asarray(m.new_contacts, dtype=np.int64),
+            "min_separation": m.min_separation.astype(np.float64),
+            "success": m.success.astype(bool),
+            "sim_time": m.time.astype(np.float64),
+            "n_active": self.sim.alive.sum(axis=1).astype(np.int64),
+        }
+        every = np.ones(self.num_envs, dtype=bool)
+        for k in list(info):
+            info["_" + k] = every
+        return info
+
+    def render(self):
+        """Render env ``render_env``: an (H, W, 3) uint8 frame ("rgb_array") or a window."""
+        if self.render_mode is None:
+            return None
+        if self._renderer is None:
+            from .render import Renderer
+
+            self._renderer = Renderer(self.scenario.arena(), human=self.render_mode == "human",
+                                      fps=round(1.0 / self.config.dt))
+        return self._renderer.draw_batch(self.sim, self.scenario, self.render_env)
+
+    def close_extras(self, **kwargs):
+        """Close the render window, if any."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def __reduce__(self):
+        kw = dataclasses.asdict(self.config)
+        return (_rebuild, (type(self), self.num_envs, self.render_mode, kw))
+
+
+def _rebuild(cls, num_envs, render_mode, kwargs):
+    return cls(num_envs=num_envs, render_mode=render_mode, **kwargs)

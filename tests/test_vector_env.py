@@ -1,0 +1,165 @@
+"""The native batched env (``gym.make_vec``): Gymnasium conventions, batch against singles,
+autoreset, seeding and bad input."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import nsb_gym  # noqa: F401  (registers the ids)
+from nsb_gym.envs.core.vector import NSBVectorEnv
+from nsb_gym.envs.registry import BATCHED, MISSIONS, load
+
+BATCHED_IDS = [MISSIONS[m] for m in BATCHED]
+
+
+def _singles(mission, seeds, steps, method="nsb", **kwargs):
+    """Per seed: true positions (steps + 1, n, 2) of the single centralized env with its expert,
+    and the rewards (steps,)."""
+    out = []
+    for s in seeds:
+        env = load(mission).GymEnv(**kwargs)
+        env.reset(seed=s)
+        pos, rew = [env.unwrapped.sim.true_positions.copy()], []
+        for _ in range(steps):
+            _, r, _, _, _ = env.step(env.expert_action(method))
+            pos.append(env.unwrapped.sim.true_positions.copy())
+            rew.append(r)
+        out.append((np.array(pos), np.array(rew)))
+    return out
+
+
+def _batch(gid, B, seed, steps, method="nsb", **kwargs):
+    venv = gym.make_vec(gid, num_envs=B, **kwargs)
+    venv.reset(seed=seed)
+    pos, rew = [venv.unwrapped.positions], []
+    for _ in range(steps):
+        _, r, _, _, _ = venv.step(venv.unwrapped.expert_action(method))
+        pos.append(venv.unwrapped.positions)
+        rew.append(r)
+    return np.array(pos), np.array(rew)
+
+
+@pytest.mark.parametrize("gid", BATCHED_IDS)
+def test_make_vec_returns_the_native_env(gid):
+    venv = gym.make_vec(gid, num_envs=3)
+    assert isinstance(venv.unwrapped, NSBVectorEnv)
+    assert venv.num_envs == 3
+    n = venv.unwrapped.n_robots
+    assert venv.action_space.shape == (3, 2 * n)
+    assert venv.observation_space.shape == (3, venv.single_observation_space.shape[0])
+    assert venv.metadata["autoreset_mode"] == gym.vector.AutoresetMode.NEXT_STEP
+    obs, info = venv.reset(seed=0)
+    assert obs.shape == venv.observation_space.shape and obs.dtype == np.float32
+    assert venv.observation_space.contains(obs)
+    assert info["success"].shape == (3,) and info["_success"].all()
+    assert set(info["task_errors"]) and all(v.shape == (3,) for v in info["task_errors"].values())
+    a = venv.unwrapped.expert_action("nsb")
+    assert a.shape == (3, 2 * n) and a.dtype == np.float32
+    obs, rew, term, trunc, info = venv.step(a)
+    assert rew.shape == term.shape == trunc.shape == (3,)
+    assert venv.unwrapped.positions.shape == (3, n, 2)
+    assert venv.unwrapped.alive.shape == (3, n)
+    # sync vectorization of the single envs still works
+    sync = gym.make_vec(gid, num_envs=2, vectorization_mode="sync")
+    assert isinstance(sync, gym.vector.SyncVectorEnv)
+    sync.reset(seed=0)
+
+
+@pytest.mark.parametrize("variant", ["fixed", "hard", "schedule"])
+@pytest.mark.parametrize("method", ["nsb", "layered", "motor_schema"])
+def test_batch_env_i_replays_the_single_env_seeded_s_plus_i(variant, method):
+    """No contact happens in these runs: env i follows the single env to 1e-9 (positions) for
+    200 steps, rewards to 1e-9."""
+    B, seed, steps = 4, 11, 200
+    pos, rew = _batch("nsb_gym/BarycenterVariance-v0", B, seed, steps, method, variant=variant)
+    singles = _singles("barycenter_variance", [seed + i for i in range(B)], steps, method,
+                       variant=variant)
+    for i, (p1, r1) in enumerate(singles):
+        np.testing.assert_allclose(pos[:, i], p1, rtol=0, atol=1e-9, err_msg=f"env {i}")
+        np.testing.assert_allclose(rew[:, i], r1, rtol=0, atol=1e-9, err_msg=f"env {i}")
+
+
+def test_observations_and_infos_match_the_single_env():
+    B, seed = 3, 5
+    venv = gym.make_vec("nsb_gym/BarycenterVariance-v0", num_envs=B, variant="hard")
+    obs, info = venv.reset(seed=seed)
+    envs = [load("barycenter_variance").GymEnv(variant="hard") for _ in range(B)]
+    first = [e.reset(seed=seed + i) for i, e in enumerate(envs)]
+    for step in range(30):
+        for i, (o1, i1) in enumerate(first):
+            np.testing.assert_allclose(obs[i], o1, rtol=0, atol=1e-6)
+            for k, v in i1["task_errors"].items():
+                assert abs(info["task_errors"][k][i] - v) < 1e-9, (step, k)
+            assert info["collisions"][i] == i1["collisions"]
+            assert abs(info["min_separation"][i] - i1["min_separation"]) < 1e-9
+            assert info["success"][i] == i1["success"]
+        a = venv.unwrapped.expert_action()
+        obs, _, _, _, info = venv.step(a)
+        first = [e.step(a[i])[0::4] for i, e in enumerate(envs)]
+
+
+def test_autoreset_next_step():
+    venv = gym.make_vec("nsb_gym/BarycenterVariance-v0", num_envs=2, duration=1.0)
+    venv.reset(seed=3)
+    single = load("barycenter_variance").GymEnv(duration=1.0)
+    o0, _ = single.reset(seed=3)
+    for t in range(10):
+        obs, rew, term, trunc, info = venv.step(venv.unwrapped.expert_action())
+    assert trunc.all() and not term.any()
+    assert (venv.unwrapped.sim_time == 1.0).all()
+    # the next step resets both envs: first observation, reward 0, no flags, clock at 0
+    obs, rew, term, trunc, info = venv.step(np.zeros(venv.action_space.shape))
+    assert not trunc.any() and not term.any() and (rew == 0).all()
+    assert (venv.unwrapped.sim_time == 0.0).all()
+    # env 0's generator continues, as a single env's does across resets
+    single.step(single.expert_action())  # consume the same draws as the batch's first episode
+    for _ in range(9):
+        single.step(single.expert_action())
+    o1, _ = single.reset()
+    np.testing.assert_allclose(obs[0], o1, rtol=0, atol=1e-6)
+
+
+def test_seeding_and_determinism():
+    a = _batch("nsb_gym/BarycenterVariance-v0", 3, 7, 20, variant="hard")[0]
+    b = _batch("nsb_gym/BarycenterVariance-v0", 3, 7, 20, variant="hard")[0]
+    np.testing.assert_array_equal(a, b)
+    venv = gym.make_vec("nsb_gym/BarycenterVariance-v0", num_envs=3)
+    o1, _ = venv.reset(seed=[7, 8, 9])
+    o2, _ = venv.reset(seed=7)
+    np.testing.assert_array_equal(o1, o2)
+    with pytest.raises(ValueError, match="seed"):
+        venv.reset(seed=[1, 2])
+
+
+def test_bad_input_is_a_clear_error():
+    venv = gym.make_vec("nsb_gym/BarycenterVariance-v0", num_envs=2)
+    with pytest.raises(RuntimeError, match="reset"):
+        venv.step(np.zeros(venv.action_space.shape))
+    venv.reset(seed=0)
+    with pytest.raises(ValueError, match="shape"):
+        venv.step(np.zeros((3, 12)))
+    a = np.zeros(venv.action_space.shape)
+    a[1, 3] = np.nan
+    with pytest.raises(ValueError, match=r"NaN or inf \(envs \[1\]\)"):
+        venv.step(a)
+    with pytest.raises(ValueError, match="num_envs"):
+        gym.make_vec("nsb_gym/BarycenterVariance-v0", num_envs=0)
+    with pytest.raises(ValueError, match="unknown option"):
+        gym.make_vec("nsb_gym/BarycenterVariance-v0", num_envs=2, speed=3)
+
+
+def test_render_draws_the_chosen_env():
+    pytest.importorskip("pygame")
+    venv = gym.make_vec("nsb_gym/BarycenterVariance-v0", num_envs=3, render_mode="rgb_array")
+    venv.reset(seed=0)
+    f0 = venv.render()
+    venv.unwrapped.render_env = 2
+    f2 = venv.render()
+    assert f0.shape == f2.shape and f0.dtype == np.uint8 and f0.ndim == 3
+    assert not np.array_equal(f0, f2)
+    single = load("barycenter_variance").GymEnv(render_mode="rgb_array")
+    single.reset(seed=2)
+    np.testing.assert_array_equal(f2, single.render())
+    venv.close()
