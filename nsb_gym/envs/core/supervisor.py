@@ -60,7 +60,8 @@ class ObstacleLevels:
         return self.tasks[0]
 
     def track(self, point, velocity=None) -> None:
-        """Hold the moving point obstacle (the ball) at ``point`` (2,) m.
+        """Hold the moving point obstacle (the ball) at ``point`` (2,) m, or one per env (B, 2)
+        on a batch.
 
         ``velocity`` (2,) m/s is its measured velocity, fed forward if ``ball_feedforward``; the
         static segments stay. Cheap to call from every hook: nothing is done while ``point`` is
@@ -68,9 +69,11 @@ class ObstacleLevels:
         """
         if point is None or point is self._seen:
             return
-        vel = velocity[None] if self.feedforward and velocity is not None else None
+        # (2,) -> one point (1, 2); a batch's (B, 2) -> one point per env (B, 1, 2)
+        vel = velocity[..., None, :] if self.feedforward and velocity is not None else None
         for task in self.tasks:
-            task.set_obstacles(points=point[None], segments=task._segments, point_velocities=vel)
+            task.set_obstacles(points=point[..., None, :], segments=task._segments,
+                               point_velocities=vel)
         self._seen = point
 
     def rows(self) -> list:
