@@ -1,17 +1,19 @@
-"""Wrappers: residual NSB actions (Gymnasium and PettingZoo) and the SB3 shared-policy adapter.
+"""Wrappers: residual NSB actions (Gymnasium and PettingZoo) and the SB3 adapters.
 
-``SharedPolicyVecEnv`` needs the ``train`` extra (stable-baselines3) and is imported on first use.
+``SharedPolicyVecEnv`` (PettingZoo envs, one entry per agent) and ``BatchedVecEnv`` (the native
+batched env, centralized or one entry per robot) need the ``train`` extra (stable-baselines3)
+and are imported on first use.
 """
 
 from .residual import PROJECTIONS, SATURATIONS, ResidualCore, ResidualNSB, ResidualNSBParallel
 
 __all__ = ["ResidualNSB", "ResidualNSBParallel", "ResidualCore", "SharedPolicyVecEnv",
-           "PROJECTIONS", "SATURATIONS"]
+           "BatchedVecEnv", "PROJECTIONS", "SATURATIONS"]
 
 
 def __getattr__(name):
-    if name == "SharedPolicyVecEnv":
-        from .sb3 import SharedPolicyVecEnv
+    if name in ("SharedPolicyVecEnv", "BatchedVecEnv"):
+        from . import sb3
 
-        return SharedPolicyVecEnv
+        return getattr(sb3, name)
     raise AttributeError(f"module 'nsb_gym.wrappers' has no attribute {name!r}")

@@ -22,7 +22,7 @@ from copy import deepcopy
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
-__all__ = ["SharedPolicyVecEnv"]
+__all__ = ["SharedPolicyVecEnv", "BatchedVecEnv"]
 
 
 class SharedPolicyVecEnv(VecEnv):
@@ -148,3 +148,144 @@ class SharedPolicyVecEnv(VecEnv):
     def get_images(self):
         """One frame per copy (its ``render()``)."""
         return [e.render() for e in self.envs]
+
+
+class BatchedVecEnv(VecEnv):
+    """SB3 ``VecEnv`` over one native batched env (:class:`~nsb_gym.envs.core.vector.NSBVectorEnv`),
+    the B environments stepped in one call (no Python loop over envs).
+
+    Two forms (``policy``):
+
+    * ``"centralized"``: one entry per environment, the centralized observation (n * obs_dim,) and
+      action (2 n,) of the Gymnasium env;
+    * ``"shared"``: one entry per robot slot (entry ``b * n + i`` is robot i of env b), the agent's
+      observation (obs_dim,) and action (2,), for one policy shared by every robot (parameter
+      sharing). A lost robot keeps its entry: its observation is all zeros (alive flag 0), its
+      action is ignored, it gets the team reward, and ``info["alive"]`` is False; all entries of an
+      env end together.
+
+    Every entry gets its env's team reward. Episodes end by truncation at ``duration`` (or a
+    mission's termination); the env is reset in the same step (SB3 semantics) and the entry's
+    info holds ``terminal_observation`` and ``TimeLimit.truncated``. ``seed(s)`` seeds env b with
+    ``s + b`` at the next reset, as the native env does.
+
+    Args:
+        venv: an NSBVectorEnv built with ``autoreset_mode=AutoresetMode.SAME_STEP`` (or the
+            Gymnasium id of a batched mission, built here with ``num_envs`` and ``**kwargs``).
+        policy: "centralized" or "shared".
+    """
+
+    def __init__(self, venv, policy: str = "centralized", num_envs: int | None = None, **kwargs):
+        from gymnasium import spaces
+        from gymnasium.vector import AutoresetMode
+
+        if isinstance(venv, str):
+            import gymnasium as gym
+
+            venv = gym.make_vec(venv, num_envs=num_envs or 1, vectorization_mode="vector_entry_point",
+                                autoreset_mode=AutoresetMode.SAME_STEP, **kwargs).unwrapped
+        elif num_envs is not None or kwargs:
+            raise ValueError("num_envs and kwargs are only used with a Gymnasium id")
+        if getattr(venv, "autoreset_mode", None) != AutoresetMode.SAME_STEP:
+            raise ValueError("venv: expected a native nsb_gym batched env built with "
+                             "autoreset_mode=AutoresetMode.SAME_STEP")
+        if policy not in ("centralized", "shared"):
+            raise ValueError(f"policy: expected 'centralized' or 'shared', got {policy!r}")
+        self.venv, self.policy = venv, policy
+        self.B, self.n = venv.num_envs, venv.n_robots
+        if policy == "centralized":
+            obs_space, act_space, entries = venv.single_observation_space, \
+                venv.single_action_space, self.B
+        else:
+            obs_space = spaces.Box(-np.inf, np.inf, (venv.obs_dim,), np.float32)
+            act_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+            entries = self.B * self.n
+        self.render_mode = venv.render_mode
+        super().__init__(entries, obs_space, act_space)
+        self._actions = None
+
+    def _entries(self, obs):
+        return obs if self.policy == "centralized" else obs.reshape(self.B * self.n, -1)
+
+    def _per_entry(self, x):
+        """(B,) per-env values as one value per entry."""
+        return x if self.policy == "centralized" else np.repeat(x, self.n)
+
+    def _infos(self, info):
+        """One info dict per entry, from the native vector info (the single env's keys)."""
+        B, n = self.B, self.n
+        errs = {k: v.tolist() for k, v in info["task_errors"].items()}
+        cols = {k: info[k].tolist() for k in ("collisions", "new_contacts", "min_separation",
+                                              "success", "sim_time", "n_active")}
+        per_env = [dict({k: c[b] for k, c in cols.items()},
+                        task_errors={k: e[b] for k, e in errs.items()}) for b in range(B)]
+        if self.policy == "centralized":
+            return per_env
+        alive = self.venv.alive.tolist()
+        return [dict(per_env[b], alive=alive[b][i]) for b in range(B) for i in range(n)]
+
+    def reset(self):
+        """Reset every env (env b seeded ``s + b`` after :meth:`seed`)."""
+        seed = None
+        if self._seeds:
+            seed = int(self._seeds[0])
+        obs, info = self.venv.reset(seed=seed)
+        self.reset_infos = self._infos(info)
+        self._reset_seeds()
+        self._reset_options()
+        return self._entries(obs)
+
+    def step_async(self, actions):
+        """Store the actions, (num_envs, action dim), for :meth:`step_wait`."""
+        self._actions = np.asarray(actions)
+
+    def step_wait(self):
+        """Step every env; reset those whose episode ended (SB3 auto-reset semantics)."""
+        a = self._actions.reshape(self.B, 2 * self.n)
+        obs, rew, term, trunc, info = self.venv.step(a)
+        done = term | trunc
+        src = info["final_info"] if done.any() else info
+        infos = self._infos(src)
+        if done.any():
+            final = self._entries(info["final_obs"])
+            dones = self._per_entry(done)
+            truncs = self._per_entry(trunc & ~term)
+            for k in np.flatnonzero(dones):
+                infos[k]["terminal_observation"] = final[k].copy()
+                infos[k]["TimeLimit.truncated"] = bool(truncs[k])
+            # entries of envs that did not end keep their current infos
+            if not done.all():
+                now = self._infos(info)
+                for k in np.flatnonzero(~dones):
+                    infos[k] = now[k]
+        return (self._entries(obs), self._per_entry(rew).astype(np.float32),
+                self._per_entry(done), infos)
+
+    def close(self):
+        """Close the native env."""
+        self.venv.close()
+
+    def get_attr(self, attr_name, indices=None):
+        """Attribute of the native env, once per entry."""
+        return [getattr(self.venv, attr_name) for _ in self._get_indices(indices)]
+
+    def set_attr(self, attr_name, value, indices=None):
+        """Set an attribute of the native env."""
+        setattr(self.venv, attr_name, deepcopy(value))
+
+    def env_method(self, method_name, *method_args, indices=None, **method_kwargs):
+        """Call a method of the native env, once per entry."""
+        return [getattr(self.venv, method_name)(*method_args, **method_kwargs)
+                for _ in self._get_indices(indices)]
+
+    def env_is_wrapped(self, wrapper_class, indices=None):
+        """Native batched envs carry no Gymnasium wrappers: False per entry."""
+        return [False for _ in self._get_indices(indices)]
+
+    def get_images(self):
+        """One frame per env (``render()`` of each env of the batch)."""
+        frames = []
+        for b in range(self.B):
+            self.venv.render_env = b
+            frames.append(self.venv.render())
+        return frames

@@ -8,9 +8,13 @@ one NumPy call per operation, not B times. Conventions (Gymnasium 1.x):
   ``[2i, 2i+1]`` (as the centralized env); ``action_space`` is its batch, (B, 2 n). Entries of lost
   robots are ignored. NaN, inf or a wrong shape raise ``ValueError``.
 * ``single_observation_space``: the centralized env's observation, (n * obs_dim,) float32.
-* Autoreset: ``metadata["autoreset_mode"]`` is ``AutoresetMode.NEXT_STEP``, the Gymnasium default:
-  the step after an episode ends resets that environment (its action is ignored) and returns its
-  first observation with reward 0 and ``terminated = truncated = False``.
+* Autoreset: ``metadata["autoreset_mode"]`` is ``AutoresetMode.NEXT_STEP`` by default (the
+  Gymnasium default): the step after an episode ends resets that environment (its action is
+  ignored) and returns its first observation with reward 0 and ``terminated = truncated = False``.
+  ``autoreset_mode=AutoresetMode.SAME_STEP`` (a constructor keyword, also through ``make_vec``)
+  resets an environment in the step its episode ends: that step returns the new episode's first
+  observation, with the last one in ``info["final_obs"]`` and the last infos in
+  ``info["final_info"]`` (masks ``_final_obs``, ``_final_info``), as Stable-Baselines3 expects.
 * Infos: a dict of arrays, one entry per env (``info["success"][b]``), with the ``_key`` masks of
   Gymnasium's vector infos; ``info["task_errors"]`` is a dict of (B,) arrays.
 * Seeding: ``reset(seed=s)`` seeds env i with ``s + i``, as :class:`gymnasium.vector.SyncVectorEnv`
@@ -51,11 +55,18 @@ class NSBVectorEnv(VectorEnv):
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": 10,
                 "autoreset_mode": AutoresetMode.NEXT_STEP}
 
-    def __init__(self, num_envs: int = 1, render_mode=None, **kwargs):
+    def __init__(self, num_envs: int = 1, render_mode=None, autoreset_mode=AutoresetMode.NEXT_STEP,
+                 **kwargs):
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs: expected an integer >= 1, got {num_envs!r}")
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise ValueError(f"render_mode: expected one of {RENDER_MODES} or None, got {render_mode!r}")
+        autoreset_mode = AutoresetMode(autoreset_mode) if isinstance(autoreset_mode, str) \
+            else autoreset_mode
+        if autoreset_mode not in (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP):
+            raise ValueError(f"autoreset_mode: expected AutoresetMode.NEXT_STEP or SAME_STEP, got "
+                             f"{autoreset_mode!r}")
+        self.autoreset_mode = autoreset_mode
         sc = self.scenario_cls
         self.config = config_from_kwargs(sc.config_cls, kwargs, sc.variant_defaults)
         self.num_envs = int(num_envs)
@@ -66,7 +77,8 @@ class NSBVectorEnv(VectorEnv):
         self.render_mode = render_mode
         self.render_env = 0
         self._renderer = None
-        self.metadata = dict(type(self).metadata, render_fps=round(1.0 / self.config.dt))
+        self.metadata = dict(type(self).metadata, render_fps=round(1.0 / self.config.dt),
+                             autoreset_mode=autoreset_mode)
         self.single_action_space = spaces.Box(-1.0, 1.0, (2 * n,), np.float32)
         self.single_observation_space = spaces.Box(-np.inf, np.inf, (self.obs_dim * n,), np.float32)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
@@ -141,6 +153,8 @@ class NSBVectorEnv(VectorEnv):
         if not self._started:
             raise RuntimeError("step() called before reset()")
         a = self._check_actions(actions)
+        if self.autoreset_mode == AutoresetMode.SAME_STEP:
+            return self._step_same(a)
         reset = self._autoreset
         stepping = ~reset
         m = self.sim.step(a, envs=stepping)
@@ -154,6 +168,25 @@ class NSBVectorEnv(VectorEnv):
         if self.render_mode == "human":
             self.render()
         return self._obs(), rew, term, trunc, self._info()
+
+    def _step_same(self, a):
+        m = self.sim.step(a)
+        rew = np.asarray(self.scenario.reward(m), dtype=np.float64)
+        term = np.asarray(self.scenario.terminated(m), dtype=bool)
+        trunc = self.sim.truncated.copy()
+        done = term | trunc
+        obs, info = self._obs(), self._info()
+        if done.any():
+            final_obs, final_info = obs, info
+            self.sim.reset(envs=done)
+            obs, info = self._obs(), self._info()
+            info["final_obs"] = final_obs
+            info["_final_obs"] = done
+            info["final_info"] = final_info
+            info["_final_info"] = done
+        if self.render_mode == "human":
+            self.render()
+        return obs, rew, term, trunc, info
 
     def expert_action(self, method: str = "nsb") -> np.ndarray:
         """Expert actions (B, 2 n) float32 of ``method`` ("nsb", "layered", "motor_schema")."""
@@ -201,8 +234,8 @@ class NSBVectorEnv(VectorEnv):
 
     def __reduce__(self):
         kw = dataclasses.asdict(self.config)
-        return (_rebuild, (type(self), self.num_envs, self.render_mode, kw))
+        return (_rebuild, (type(self), self.num_envs, self.render_mode, self.autoreset_mode, kw))
 
 
-def _rebuild(cls, num_envs, render_mode, kwargs):
-    return cls(num_envs=num_envs, render_mode=render_mode, **kwargs)
+def _rebuild(cls, num_envs, render_mode, autoreset_mode, kwargs):
+    return cls(num_envs=num_envs, render_mode=render_mode, autoreset_mode=autoreset_mode, **kwargs)

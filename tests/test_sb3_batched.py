@@ -1,0 +1,85 @@
+"""The SB3 VecEnv over the native batched env: centralized and shared-policy forms against SB3's
+DummyVecEnv of single envs, SB3 auto-reset semantics, a short PPO run."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from stable_baselines3.common.vec_env import DummyVecEnv  # noqa: E402
+
+from nsb_gym.envs.registry import load  # noqa: E402
+from nsb_gym.wrappers import BatchedVecEnv  # noqa: E402
+
+GID = "nsb_gym/BarycenterVariance-v0"
+
+
+def _policy(t, B, n):
+    """A fixed action sequence, the same for both vectorizations."""
+    rng = np.random.default_rng(t)
+    return rng.uniform(-1, 1, (B, 2 * n)).astype(np.float32)
+
+
+def test_centralized_matches_a_dummy_vec_env_of_single_envs():
+    B, kw = 3, dict(duration=1.5, variant="hard")
+    vec = BatchedVecEnv(GID, num_envs=B, **kw)
+    ref = DummyVecEnv([lambda: load("barycenter_variance").GymEnv(**kw)] * B)
+    vec.seed(4)
+    ref.seed(4)
+    o1, o2 = vec.reset(), ref.reset()
+    np.testing.assert_allclose(o1, o2, atol=1e-6)
+    n = vec.n
+    ends = 0
+    for t in range(40):
+        a = _policy(t, B, n)
+        vec.step_async(a)
+        ref.step_async(a)
+        (o1, r1, d1, i1), (o2, r2, d2, i2) = vec.step_wait(), ref.step_wait()
+        np.testing.assert_allclose(o1, o2, atol=1e-5, err_msg=f"step {t}")
+        np.testing.assert_allclose(r1, r2, atol=1e-5)
+        np.testing.assert_array_equal(d1, d2)
+        for k in np.flatnonzero(d1):
+            ends += 1
+            np.testing.assert_allclose(i1[k]["terminal_observation"], i2[k]["terminal_observation"],
+                                       atol=1e-5)
+            assert i1[k]["TimeLimit.truncated"] == i2[k]["TimeLimit.truncated"] is True
+        for a_, b_ in zip(i1, i2):
+            assert a_["success"] == b_["success"] and a_["collisions"] == b_["collisions"]
+    assert ends == 2 * B  # two episodes of 15 steps in 40 steps, per env
+
+
+def test_shared_policy_entries_are_the_robots():
+    B = 2
+    vec = BatchedVecEnv(GID, policy="shared", num_envs=B)
+    cen = BatchedVecEnv(GID, num_envs=B)
+    vec.seed(1)
+    cen.seed(1)
+    o, oc = vec.reset(), cen.reset()
+    n = vec.n
+    assert vec.num_envs == B * n and o.shape == (B * n, vec.observation_space.shape[0])
+    np.testing.assert_array_equal(o.reshape(B, -1), oc)
+    a = _policy(0, B, n)
+    vec.step_async(a.reshape(B * n, 2))
+    cen.step_async(a)
+    (o, r, d, i), (oc, rc, dc, ic) = vec.step_wait(), cen.step_wait()
+    np.testing.assert_array_equal(o.reshape(B, -1), oc)
+    np.testing.assert_array_equal(r.reshape(B, n), np.repeat(rc[:, None], n, axis=1))
+    assert all(e["alive"] for e in i)
+
+
+def test_ppo_trains_on_the_batched_vec_env():
+    from stable_baselines3 import PPO
+
+    vec = BatchedVecEnv(GID, policy="shared", num_envs=4, duration=2.0)
+    model = PPO("MlpPolicy", vec, n_steps=16, batch_size=64, n_epochs=1, seed=0, device="cpu")
+    model.learn(total_timesteps=2 * 16 * vec.num_envs)
+    assert model.num_timesteps >= 2 * 16 * vec.num_envs
+
+
+def test_bad_construction():
+    with pytest.raises(ValueError, match="policy"):
+        BatchedVecEnv(GID, policy="mixed", num_envs=2)
+    with pytest.raises(ValueError, match="SAME_STEP"):
+        BatchedVecEnv(load("barycenter_variance").VectorEnv(num_envs=2))
