@@ -49,12 +49,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...controllers import Barycenter, RigidFormation
+from ..core.batch_scenario import BatchScenario, Layout, batch_norm
 from ..core.config import GroundConfig
 from ..core.geometry import line_offsets, norm, obstacle_violation, polygon_offsets
 from ..core.scenario import Scenario
 from ..core.supervisor import LITERAL_SUPERVISOR, ObstacleLevels
 
-__all__ = ["CircularFormationConfig", "CircularFormationScenario", "LITERAL_OBSTACLE_RULE"]
+__all__ = ["CircularFormationConfig", "CircularFormationScenario", "CircularFormationBatch",
+           "LITERAL_OBSTACLE_RULE"]
 
 #: constructor kwargs that replace the mission's obstacle supervisor by the thesis' literal rule
 LITERAL_OBSTACLE_RULE = dict(LITERAL_SUPERVISOR, gain_obstacle=1.0)
@@ -177,4 +179,162 @@ class CircularFormationScenario(Scenario):
 
     def draw_extras(self):
         return {"target": self.sigma_b, "slots": self.sigma_b + self.assignment(),
+                "circle": (self.sigma_b, self.cfg.radius)}
+
+
+class CircularFormationBatch(BatchScenario):
+    """Mission 3 hooks on a batch of B environments (see the module docstring).
+
+    Mission state, one entry per env: ``swaps`` (B,) swaps started, ``swap_times`` (B, n_swaps)
+    their times (NaN: not yet), ``ball_t0`` (B,) the start of the ball's push (NaN: not started)
+    and ``new_swaps`` (B,) the swaps begun at this step (the reward's +1 each, so the reward is
+    stateless; 0 after a reset).
+    """
+
+    name = CircularFormationScenario.name
+    config_cls = CircularFormationConfig
+    variant_defaults = CircularFormationScenario.variant_defaults
+    n_features = CircularFormationScenario.n_features
+    reward_weights = CircularFormationScenario.reward_weights
+    error_scales = CircularFormationScenario.error_scales
+
+    #: the ball's radius m (the single world's default tennis ball)
+    ball_radius = 0.033
+
+    def __init__(self, cfg, n_envs=1):
+        super().__init__(cfg, n_envs)
+        B, n = self.n_envs, cfg.n_robots
+        self.levels = ObstacleLevels(cfg, safe_distance=cfg.ball_safe_distance)
+        self.barycenter = Barycenter(gain=cfg.gain_barycenter)
+        self.formation = RigidFormation(gain=cfg.gain_formation)
+        self.sigma_b = np.asarray(cfg.barycenter, float)
+        self.slots = polygon_offsets(n, cfg.radius)
+        # the n_swaps + 1 distinct assignments (slot offsets rolled by n // 2 per swap)
+        self._rolls = np.stack([np.roll(self.slots, k * (n // 2), axis=0)
+                                for k in range(cfg.n_swaps + 1)])
+        self._rolls.setflags(write=False)
+        self._ball_home = self.sigma_b + np.array([-cfg.radius - 0.45, 0.05])
+        self._ball_v = np.array([cfg.ball_speed, 0.0])
+        self.swaps = np.zeros(B, dtype=np.int64)
+        self.swap_times = np.full((B, cfg.n_swaps), np.nan)
+        self.ball_t0 = np.full(B, np.nan)
+        self.new_swaps = np.zeros(B, dtype=np.int64)
+        self._rewarded = np.zeros(B, dtype=np.int64)  # swaps already counted in new_swaps
+        self._assign_key = self._assign = None
+
+    def layout(self):
+        """The arena and the ball (no static obstacles)."""
+        return Layout(self.arena(), ball=self.ball_radius)
+
+    def initial_state(self, rng):
+        """Robots on the start line with normal noise, random headings, the ball at home.
+
+        The draws of :meth:`CircularFormationScenario.build`, in its order.
+        """
+        cfg = self.cfg
+        n = cfg.n_robots
+        (x0, y0), step = cfg.start_line
+        p = np.array([x0, y0]) + line_offsets(n, step, 0.0) + (n - 1) / 2 * step * np.array([1, 0])
+        p = p + rng.normal(0.0, 0.01, p.shape)
+        return p, rng.uniform(-np.pi, np.pi, n), self._ball_home.copy()
+
+    def reset(self, envs):
+        """No swap, no push, no bonus in the environments ``envs``."""
+        self.swaps[envs] = 0
+        self.swap_times[envs] = np.nan
+        self.ball_t0[envs] = np.nan
+        self.new_swaps[envs] = 0
+        self._rewarded[envs] = 0
+
+    def assignment(self) -> np.ndarray:
+        """Current slot offsets (B, n, 2) of every robot of every env (read-only)."""
+        key = self.swaps.tobytes()
+        if key != self._assign_key:
+            a = self._rolls[self.swaps]
+            a.setflags(write=False)
+            self._assign_key, self._assign = key, a
+        return self._assign
+
+    def events(self, sim, envs):
+        """The swap rule of the environments ``envs``.
+
+        A measured formation error norm below ``swap_threshold`` starts the next swap; the last
+        one starts the ball's push.
+        """
+        cfg = self.cfg
+        act = envs & (self.swaps < cfg.n_swaps)
+        if act.any():
+            ef = self._e(sim.snap)[1]
+            hit = act & (batch_norm(ef) < cfg.swap_threshold)
+            if hit.any():
+                idx = np.flatnonzero(hit)
+                self.swap_times[idx, self.swaps[idx]] = sim.time[idx]
+                self.swaps[idx] += 1
+                last = hit & (self.swaps == cfg.n_swaps)
+                self.ball_t0[last] = sim.time[last]
+        # the swaps begun during this step (the reward's bonus); the reset's own call (step 0)
+        # records none, and a swap at reset counts at the first step, as in the single env
+        stepped = envs & (sim.steps > 0)
+        self.new_swaps[envs & ~stepped] = 0
+        self.new_swaps[stepped] = self.swaps[stepped] - self._rewarded[stepped]
+        self._rewarded[stepped] = self.swaps[stepped]
+
+    def ball_script(self, times):
+        """``ball_speed`` along x during the push, NaN elsewhere; None while no env pushes."""
+        t0 = self.ball_t0[:, None]
+        on = (t0 <= times) & (times < t0 + self.cfg.ball_push_duration)  # NaN: never
+        if not on.any():
+            return None
+        out = np.full(times.shape[::-1] + (2,), np.nan)
+        out[on.T] = self._ball_v
+        return out
+
+    def stack(self, snap):
+        """Obstacle levels (the ball tracked), barycenter, formation (per-env slots)."""
+        self.levels.track(snap.ball, snap.ball_velocity)
+        return self.levels.rows() + [
+            (self.barycenter, self.sigma_b),
+            (self.formation, self.assignment().reshape(self.n_envs, -1))]
+
+    def _e(self, snap):
+        return self.per_snapshot(snap, self._errors_of, self.swaps.tobytes())
+
+    def _errors_of(self, snap):
+        p, a = snap.positions, snap.alive
+        if a.all():
+            mean = p.mean(axis=1)
+        else:
+            w = a[..., None]
+            mean = np.where(w, p, 0.0).sum(axis=1) / np.maximum(a.sum(axis=1), 1)[:, None]
+        ef = self.assignment() - (p - mean[:, None, :])
+        if not a.all():
+            ef = np.where(a[..., None], ef, 0.0)
+        return self.sigma_b - mean, ef
+
+    def errors(self, snap):
+        """Obstacle violation, barycenter and formation error norms, swaps left."""
+        self.levels.track(snap.ball, snap.ball_velocity)
+        eb, ef = self._e(snap)
+        return {"obstacle": self.obstacle_violation(snap), "barycenter": batch_norm(eb),
+                "formation": batch_norm(ef),
+                "swaps_left": (self.cfg.n_swaps - self.swaps).astype(np.float64)}
+
+    def agent_features(self, snap):
+        """Barycenter error, own formation error, swaps done."""
+        eb, ef = self._e(snap)
+        # eb as (B, 1, 2): a (B, 2) block would read as per-agent columns when n == 2
+        return self.pack_features(snap, eb[:, None, :], ef, self.swaps.astype(np.float64))
+
+    def reward(self, m):
+        """The default shaping plus 1 per swap begun at this step (stateless)."""
+        return super().reward(m) + self.new_swaps
+
+    def success(self, m):
+        """The three swaps done and the formation held."""
+        return (self.swaps >= self.cfg.n_swaps) & \
+            (m.errors["formation"] < self.cfg.success_formation)
+
+    def draw_extras(self, b):
+        """Target, env ``b``'s current slots and the circle."""
+        return {"target": self.sigma_b, "slots": self.sigma_b + self.assignment()[b],
                 "circle": (self.sigma_b, self.cfg.radius)}
