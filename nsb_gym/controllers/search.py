@@ -16,6 +16,15 @@ Smaller teams, unbounded ranges and degenerate layouts use the dense / k-d tree 
 smallest problems (the missions' few robots and obstacles) a loop over Python floats
 (:func:`_closest_scalar`, again the same arithmetic), which is several times cheaper than NumPy
 calls on arrays of a few elements.
+
+Batches. :func:`closest_obstacles_batch` searches B configurations of n robot slots at once,
+``p`` (B, n, 2) with ``alive`` (B, n) (lost robots keep their slot): env b's result is the single
+search of ``p[b][alive[b]]``, the same floats and ties, with robot indices in slot numbers; dead
+robots are neither searchers (dist inf, ``KIND_NONE``) nor candidates. Obstacles are shared by
+every env ((k, 2) points, (k, 2, 2) segments) or per env ((B, k, 2), (B, k, 2, 2)). Up to
+``_DENSE_ROBOTS_MAX`` slots one pass of NumPy calls searches dense (B, n, n + k) candidate tables
+(in env chunks of at most ``_BATCH_CELLS`` cells); above, the batch is a loop over envs of the
+single search, whose cell grid and k-d tree are O(n) / O(n log n) per env.
 """
 
 from __future__ import annotations
@@ -24,11 +33,12 @@ import math
 
 import numpy as np
 
-from ._validate import as_points, as_positions, as_segments
+from ._validate import as_alive, as_batch_positions, as_points, as_positions, as_segments
+from .errors import InvalidInput
 from .tasks import _as_rows, _z
 
-__all__ = ["ClosestObstacles", "closest_obstacles", "segment_closest_points",
-           "KIND_NONE", "KIND_POINT", "KIND_SEGMENT", "KIND_ROBOT"]
+__all__ = ["ClosestObstacles", "closest_obstacles", "closest_obstacles_batch",
+           "segment_closest_points", "KIND_NONE", "KIND_POINT", "KIND_SEGMENT", "KIND_ROBOT"]
 
 KIND_NONE, KIND_POINT, KIND_SEGMENT, KIND_ROBOT = 0, 1, 2, 3
 _DENSE_ROBOTS_MAX = 96  # above this many robots, neighbours come from a k-d tree
@@ -576,3 +586,258 @@ def _kth_closest_scalar(p, pts, seg, avoid_robots, robot_range, static_range, k)
             dist[i], kind[i], index[i] = d, group_kind[g], j
             point[i, 0], point[i, 1] = qx, qy
     return ClosestObstacles(dist, point, kind, index)
+
+
+# ------------------------------------------------------------------------------------ batches
+# (see "Batches" in the module docstring) The dense batched search repeats the operations of
+# _closest_scalar / _closest / _kth_closest in the same order on (B, n, k) tables, so every env
+# gets the single search's floats bit for bit.
+_BATCH_CELLS = 1 << 21  # most (env, robot, candidate) cells per pass (memory), else env chunks
+
+
+def closest_obstacles_batch(p, alive=None, points=None, segments=None, avoid_robots=True,
+                            robot_range=np.inf, static_range=np.inf,
+                            rank=0) -> ClosestObstacles:
+    """Batched :func:`closest_obstacles` (and with ``rank`` k, the (k+1)-th closest obstacle).
+
+    Args:
+        p: (B, n, 2) robot positions in m (dead slots: any finite value).
+        alive: (B, n) bool, the robots in the arena (None: all).
+        points: (k, 2) point obstacles shared by every env, (B, k, 2) one set per env, or None.
+        segments: (k, 2, 2) segments shared by every env, (B, k, 2, 2) per env, or None.
+        avoid_robots: whether the other (alive) robots count as obstacles.
+        robot_range: other robots at this distance or farther are not candidates (m).
+        static_range: static obstacles at this distance or farther are not candidates (m).
+        rank: 0 the closest obstacle, 1 the second closest, ...
+
+    Returns:
+        :class:`ClosestObstacles` with fields ``dist`` (B, n) (inf: none), ``point`` (B, n, 2),
+        ``kind`` (B, n) and ``index`` (B, n) (a robot obstacle's *slot* index); env b equals the
+        single search of the alive robots of env b.
+    """
+    p = as_batch_positions(p)
+    B = p.shape[0]
+    alive = as_alive(alive, p.shape[:2])
+    pts, seg = _batch_statics(as_env_points(points), as_env_segments(segments), B)
+    if isinstance(rank, bool) or not isinstance(rank, (int, np.integer)) or rank < 0:
+        raise InvalidInput(f"rank: expected an integer >= 0 (0 = closest), got {rank!r}")
+    return _closest_batch(p, alive, pts, seg, bool(avoid_robots), float(robot_range),
+                          float(static_range), int(rank))
+
+
+def as_env_points(points, name: str = "points") -> np.ndarray:
+    """Point obstacles: (k, 2) shared by every env, or (B, k, 2), one set per env.
+
+    The shared forms are checked by :func:`as_points`; an empty set is the shared (0, 2).
+    """
+    if points is not None:
+        a = np.asarray(points, dtype=np.float64)
+        if a.ndim >= 3:
+            if a.ndim != 3 or a.shape[2] != 2 or a.shape[0] < 1:
+                raise InvalidInput(f"{name}: expected (k, 2) points shared by every env or "
+                                   f"(B, k, 2), one set per env, in m; got shape {a.shape}")
+            if not np.isfinite(a).all():
+                raise InvalidInput(f"{name}: contains NaN or inf")
+            return a.copy() if a.shape[1] else np.zeros((0, 2))
+    return as_points(points, name)
+
+
+def as_env_segments(segments, name: str = "segments") -> np.ndarray:
+    """Segment obstacles: (k, 2, 2) shared by every env, or (B, k, 2, 2), one set per env.
+
+    The shared forms are checked by :func:`as_segments`; an empty set is the shared (0, 2, 2).
+    """
+    if segments is not None:
+        a = np.asarray(segments, dtype=np.float64)
+        if a.ndim >= 4:
+            if a.ndim != 4 or a.shape[2:] != (2, 2) or a.shape[0] < 1:
+                raise InvalidInput(f"{name}: expected (k, 2, 2) segments [[a, b], ...] shared by "
+                                   f"every env or (B, k, 2, 2), one set per env, in m; got shape "
+                                   f"{a.shape}")
+            if not np.isfinite(a).all():
+                raise InvalidInput(f"{name}: contains NaN or inf")
+            return a.copy() if a.shape[1] else np.zeros((0, 2, 2))
+    return as_segments(segments, name)
+
+
+def _batch_statics(pts, seg, B):
+    """(Bp, kp, 2) points and (Bs, ks, 2, 2) segments, Bp, Bs in {1, B} (1: shared)."""
+    pts = pts[None] if pts.ndim == 2 else pts
+    seg = seg[None] if seg.ndim == 3 else seg
+    for a, name in ((pts, "points"), (seg, "segments")):
+        if a.shape[0] not in (1, B):
+            raise InvalidInput(f"{name}: per-env obstacles for B = {a.shape[0]} envs, but the "
+                               f"batch has B = {B}")
+    return pts, seg
+
+
+def _closest_batch(p, alive, pts, seg, avoid_robots, robot_range, static_range, rank,
+                   statics=None) -> ClosestObstacles:
+    """:func:`closest_obstacles_batch` on validated input.
+
+    ``pts`` (Bp, kp, 2) and ``seg`` (Bs, ks, 2, 2) with Bp, Bs in {1, B}; ``statics``: a
+    :class:`_Statics` of shared obstacles for the per-env fallback of large teams (built there
+    if None).
+    """
+    B, n = alive.shape
+    if n > _DENSE_ROBOTS_MAX:
+        return _closest_batch_loop(p, alive, pts, seg, avoid_robots, robot_range, static_range,
+                                   rank, statics)
+    k = pts.shape[1] + seg.shape[1] + n
+    step = max(1, _BATCH_CELLS // (n * k))
+    if B <= step:
+        return _closest_dense_b(p, alive, pts, seg, avoid_robots, robot_range, static_range, rank)
+    parts = []
+    for a in range(0, B, step):  # chunks of envs bound the (B, n, n + k) temporaries
+        b = min(a + step, B)
+        parts.append(_closest_dense_b(p[a:b], alive[a:b], pts if pts.shape[0] == 1 else pts[a:b],
+                                      seg if seg.shape[0] == 1 else seg[a:b], avoid_robots,
+                                      robot_range, static_range, rank))
+    return ClosestObstacles(*(np.concatenate([getattr(c, f) for c in parts])
+                              for f in ClosestObstacles.__slots__))
+
+
+def _closest_batch_loop(p, alive, pts, seg, avoid_robots, robot_range, static_range, rank,
+                        statics):
+    """The batched search as a loop over envs of the single search (large teams).
+
+    :func:`_closest` (with its cell grid and k-d tree) or :func:`_kth_closest` per env, for
+    teams above ``_DENSE_ROBOTS_MAX`` slots, where the dense (B, n, n) tables would be large and
+    the single paths are O(n) or O(n log n) per env anyway.
+    """
+    B, n = alive.shape
+    dist = np.full((B, n), np.inf)
+    point = p.copy()
+    kind = np.zeros((B, n), dtype=np.int64)
+    index = np.full((B, n), -1, dtype=np.int64)
+    shared = pts.shape[0] == 1 and seg.shape[0] == 1
+    for b in range(B):
+        idx = np.flatnonzero(alive[b])
+        if not idx.size:
+            continue
+        pb = np.ascontiguousarray(p[b, idx])
+        pts_b, seg_b = pts[0 if pts.shape[0] == 1 else b], seg[0 if seg.shape[0] == 1 else b]
+        if rank:
+            c = _kth_closest(pb, pts_b, seg_b, avoid_robots, robot_range, static_range, rank)
+        else:
+            if shared and statics is None and idx.size >= _GRID_MIN:
+                statics = _Statics(pts_b, seg_b)
+            c = _closest(pb, pts_b, seg_b, avoid_robots, robot_range, static_range,
+                         statics if shared else None)
+        dist[b, idx], point[b, idx], kind[b, idx] = c.dist, c.point, c.kind
+        robot = c.kind == KIND_ROBOT
+        index[b, idx] = np.where(robot, idx[np.where(robot, c.index, 0)], c.index)
+    return ClosestObstacles(dist, point, kind, index)
+
+
+def _pick(a, j):
+    """``a[b, i, j[b, i]]`` of a (B', n', K) array broadcast to j's (B, n)."""
+    return np.take_along_axis(np.broadcast_to(a, j.shape + a.shape[2:]), j[..., None], 2)[..., 0]
+
+
+def _closest_dense_b(p, alive, pts, seg, avoid_robots, robot_range, static_range, rank):
+    """The dense batched search, one pass of NumPy calls over (B, n, candidates) tables.
+
+    Rank 0 is :func:`_closest`'s rule: the nearest point and the nearest segment point by
+    squared distance (first index on ties), the segment only if strictly nearer, both dropped
+    unless nearer than ``static_range``; then the nearest other robot by squared distance, taken
+    if nearer than ``robot_range`` and strictly nearer than the static one. Rank k > 0 is
+    :func:`_kth_closest`'s: column k of a stable sort of the distances to the candidates
+    [points, segments, robots]. Both with :func:`_closest_scalar`'s arithmetic.
+    """
+    B, n = alive.shape
+    x, y = np.ascontiguousarray(p[..., 0]), np.ascontiguousarray(p[..., 1])
+    x3, y3 = x[:, :, None], y[:, :, None]
+    robots = avoid_robots and n > 1
+    kp, ks = pts.shape[1], seg.shape[1]
+    d_cols, x_cols, y_cols, kinds, idxs = [], [], [], [], []  # candidate tables (rank > 0)
+    dist = np.full((B, n), np.inf)
+    qx, qy = x.copy(), y.copy()
+    kind = np.zeros((B, n), dtype=np.int64)
+    index = np.full((B, n), -1, dtype=np.int64)
+    if kp:
+        px, py = pts[:, None, :, 0], pts[:, None, :, 1]  # (Bp, 1, kp)
+        dx, dy = x3 - px, y3 - py
+        e2 = dx * dx + dy * dy
+        if rank:
+            d_cols.append(np.sqrt(e2))
+            x_cols.append(np.broadcast_to(px, e2.shape))
+            y_cols.append(np.broadcast_to(py, e2.shape))
+        else:
+            j = e2.argmin(axis=2)
+            dist = np.sqrt(_pick(e2, j))
+            qx, qy = _pick(px, j), _pick(py, j)
+            kind[:] = KIND_POINT
+            index = j
+    if ks:
+        ax, ay = seg[:, None, :, 0, 0], seg[:, None, :, 0, 1]  # (Bs, 1, ks)
+        abx, aby = seg[:, None, :, 1, 0] - ax, seg[:, None, :, 1, 1] - ay
+        ab2 = abx * abx + aby * aby
+        t = (x3 - ax) * abx + (y3 - ay) * aby
+        t = np.divide(t, ab2, out=np.zeros_like(t), where=ab2 > 0)
+        np.clip(t, 0.0, 1.0, out=t)
+        sx, sy = ax + t * abx, ay + t * aby
+        dx, dy = x3 - sx, y3 - sy
+        e2 = dx * dx + dy * dy
+        if rank:
+            d_cols.append(np.sqrt(e2))
+            x_cols.append(sx)
+            y_cols.append(sy)
+        else:
+            j = e2.argmin(axis=2)
+            ds = np.sqrt(_pick(e2, j))
+            better = ds < dist
+            dist = np.where(better, ds, dist)
+            qx, qy = np.where(better, _pick(sx, j), qx), np.where(better, _pick(sy, j), qy)
+            kind[better], index[better] = KIND_SEGMENT, j[better]
+    if rank:
+        for d in d_cols:
+            d[~(d < static_range)] = np.inf
+        kinds += [np.full(kp, KIND_POINT), np.full(ks, KIND_SEGMENT)]
+        idxs += [np.arange(kp), np.arange(ks)]
+    else:
+        far = ~(dist < static_range)
+        dist[far], kind[far], index[far] = np.inf, KIND_NONE, -1
+        qx, qy = np.where(far, x, qx), np.where(far, y, qy)
+    if robots:
+        dx, dy = x3 - x[:, None, :], y3 - y[:, None, :]
+        e2 = dx * dx + dy * dy
+        e2.reshape(B, n * n)[:, ::n + 1] = np.inf  # the robot itself
+        np.copyto(e2, np.inf, where=~alive[:, None, :])  # dead robots are no obstacles
+        if rank:
+            d = np.sqrt(e2)
+            d[~(d < robot_range)] = np.inf
+            d_cols.append(d)
+            x_cols.append(np.broadcast_to(x[:, None, :], e2.shape))
+            y_cols.append(np.broadcast_to(y[:, None, :], e2.shape))
+            kinds.append(np.full(n, KIND_ROBOT))
+            idxs.append(np.arange(n))
+        else:
+            j = e2.argmin(axis=2)
+            dr = np.sqrt(_pick(e2, j))
+            better = (dr < robot_range) & (dr < dist)
+            dist = np.where(better, dr, dist)
+            qx = np.where(better, np.take_along_axis(x, j, 1), qx)
+            qy = np.where(better, np.take_along_axis(y, j, 1), qy)
+            kind[better], index[better] = KIND_ROBOT, j[better]
+    if rank:
+        dist = np.full((B, n), np.inf)
+        qx, qy = x.copy(), y.copy()
+        if d_cols:
+            D = np.concatenate(d_cols, axis=2)
+            if D.shape[2] > rank:
+                D[~alive] = np.inf
+                col = np.argsort(D, axis=2, kind="stable")[..., rank]
+                d = _pick(D, col)
+                hit = np.isfinite(d)
+                dist[hit] = d[hit]
+                qx[hit] = _pick(np.concatenate(x_cols, axis=2), col)[hit]
+                qy[hit] = _pick(np.concatenate(y_cols, axis=2), col)[hit]
+                kind[hit] = np.concatenate(kinds)[col][hit]
+                index[hit] = np.concatenate(idxs)[col][hit]
+    else:
+        dead = ~alive
+        if dead.any():
+            dist[dead], kind[dead], index[dead] = np.inf, KIND_NONE, -1
+            qx, qy = np.where(dead, x, qx), np.where(dead, y, qy)
+    return ClosestObstacles(dist, np.stack([qx, qy], axis=-1), kind, index)
