@@ -31,15 +31,26 @@ obstacle points held fixed (block-diagonal, r_i^T on vehicle i only), which is w
 :meth:`value`. A vehicle exactly on its obstacle has an undefined direction: its row is zero (zero
 velocity, identity projector), never NaN.
 
-The closest-obstacle search itself (scalar, dense, cell grid and k-d tree paths) is
-:mod:`nsb_gym.controllers.search`; its names are re-exported here.
+Batches (the convention of :class:`~nsb_gym.controllers.tasks.Task`). ``value``, ``error``,
+``velocity`` and ``null_project`` also take ``p`` (B, n, 2) with ``alive`` (B, n). The rows are then
+fixed slots, one per robot (m = n): row i exists iff robot i is alive and its obstacle of ``rank``
+is within the activation range (and, in a composition, the braking gate keeps it); a missing row
+has zero value and error, zero velocity and an identity projector, so the whole batch shares one
+shape. Env b's rows equal the single call on ``p[b][alive[b]]``. ``sigma_d`` is None (d per row by
+obstacle kind, braking max(sigma, d)), a scalar, (n,) or (B, n); ``sigma_d_dot`` likewise; the gain
+must be a scalar. ``set_obstacles`` also takes per-env obstacles, points (B, k, 2) (e.g. each env's
+ball) with their velocities (B, k, 2) and segments (B, k, 2, 2); a task holding them serves
+batches of that B only (a single configuration is refused).
+
+The closest-obstacle search itself (scalar, dense, cell grid and k-d tree paths and the batched
+search) is :mod:`nsb_gym.controllers.search`; its names are re-exported here.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from ._validate import as_points, as_positions, as_segments, as_vector
+from ._validate import as_alive, as_batch_positions, as_batch_vector, as_positions, as_vector
 from .errors import InvalidInput, TaskDefinitionError
 from .search import (  # noqa: F401  (re-exported: the search used to live in this module)
     _DENSE_ROBOTS_MAX,
@@ -49,17 +60,21 @@ from .search import (  # noqa: F401  (re-exported: the search used to live in th
     KIND_ROBOT,
     KIND_SEGMENT,
     ClosestObstacles,
+    _batch_statics,
     _closest,
+    _closest_batch,
     _kth_closest,
     _Statics,
+    as_env_points,
+    as_env_segments,
     closest_obstacles,
+    closest_obstacles_batch,
     segment_closest_points,
 )
 from .tasks import Task, _as_rows, _blocks_to_coo, _blocks_to_dense, _z
 
 __all__ = ["ObstacleAvoidance", "ClosestObstacles", "closest_obstacles", "segment_closest_points",
-           "KIND_NONE", "KIND_POINT",
-           "KIND_SEGMENT", "KIND_ROBOT"]
+           "closest_obstacles_batch", "KIND_NONE", "KIND_POINT", "KIND_SEGMENT", "KIND_ROBOT"]
 
 
 class _ObstacleState:
@@ -70,6 +85,27 @@ class _ObstacleState:
         self.rz = _z(r)  # the rows r_i as complex numbers
         self.inv = inv  # damped 1 / |r_i|^2 of the active rows
         self.ff = ff  # r_i^T v_o of the rows whose obstacle is a moving point, else None
+
+
+class _ObstacleBatch:
+    """Prepared batch of :class:`ObstacleAvoidance`, one row slot per robot.
+
+    ``rows`` (B, n) the existing rows, ``dist`` (B, n) their distances (0 elsewhere), ``r``
+    (B, n, 2) their unit rows (0 elsewhere and for a robot on its obstacle), ``inv`` (B, n) the
+    damped 1 / |r_i|^2, ``ff`` (B, n) the feed-forward r_i^T v_o or None; ``closest`` the
+    batched search.
+    """
+
+    __slots__ = ("B", "n", "alive", "closest", "rows", "dist", "r", "inv", "ff")
+
+    def __init__(self, alive, closest, rows, dist, r, inv, ff):
+        self.B, self.n = alive.shape
+        self.alive, self.closest, self.rows, self.dist = alive, closest, rows, dist
+        self.r, self.inv, self.ff = r, inv, ff
+
+    def with_rows(self, rows):
+        """The same state with only ``rows`` existing."""
+        return _ObstacleBatch(self.alive, self.closest, rows, self.dist, self.r, self.inv, self.ff)
 
 
 class ObstacleAvoidance(Task):
@@ -100,7 +136,8 @@ class ObstacleAvoidance(Task):
             only stops them once inside), and pull-in locking pairs at distance d.
 
     ``sigma_d`` may be None (= d, per row by the kind of the closest obstacle), a scalar or an
-    (m,) array.
+    (m,) array; on a batch (see the module docstring) a scalar, (n,) or (B, n) (one per robot
+    slot).
     """
 
     scalar_sigma_ok = True
@@ -144,37 +181,58 @@ class ObstacleAvoidance(Task):
         (3.6) track a moving obstacle: sigma = |p_i - p_o| moves by r_i^T (v_i - v_o), so a row
         whose obstacle is point o adds r_i^T v_o to its desired-value derivative (and, with
         ``braking``, approaches are judged on the relative velocity). None: static points.
+
+        For batches, ``points`` (B, k, 2) with ``point_velocities`` (B, k, 2) and ``segments``
+        (B, k, 2, 2) give every env its own obstacles (the (k, 2) and (k, 2, 2) forms are shared
+        by every env); such a task serves only batches of that B.
         """
-        self._points = as_points(points)
-        self._segments = as_segments(segments)
-        self._statics = None  # built on first use by a large team (see _closest_grid)
-        if point_velocities is None:
-            self._point_vel = None
-        else:
-            pv = as_points(point_velocities)
-            if pv.shape != self._points.shape:
-                raise InvalidInput(f"point_velocities: expected shape {self._points.shape} (one per "
+        pts = as_env_points(points)
+        seg = as_env_segments(segments)
+        envs = {a.shape[0] for a, nd in ((pts, 3), (seg, 4)) if a.ndim == nd}
+        if len(envs) > 1:
+            raise InvalidInput(f"points, segments: per-env obstacles for different numbers of "
+                               f"envs, {pts.shape[0]} and {seg.shape[0]}")
+        pv = None
+        if point_velocities is not None:
+            pv = as_env_points(point_velocities, "point_velocities")
+            if pv.shape != pts.shape:
+                raise InvalidInput(f"point_velocities: expected shape {pts.shape} (one per "
                                    f"point obstacle), got {pv.shape}")
-            self._point_vel = pv if np.any(pv) else None
+            pv = pv if np.any(pv) else None
+        self._points, self._segments, self._point_vel = pts, seg, pv
+        self._env_count = envs.pop() if envs else None  # B of per-env obstacles, else None
+        self._statics = None  # built on first use by a large team (see _closest_grid)
 
     @property
     def points(self) -> np.ndarray:
-        """Point obstacles, (k, 2) m (a copy)."""
+        """Point obstacles, (k, 2) m, or (B, k, 2) per env (a copy)."""
         return self._points.copy()
 
     @property
     def segments(self) -> np.ndarray:
-        """Segment obstacles, (k, 2, 2) m (a copy)."""
+        """Segment obstacles, (k, 2, 2) m, or (B, k, 2, 2) per env (a copy)."""
         return self._segments.copy()
 
-    def closest(self, p) -> ClosestObstacles:
-        """Each vehicle's closest obstacle (robots searched within the activation range); with
-        ``rank`` k, its (k+1)-th closest."""
+    def closest(self, p, alive=None) -> ClosestObstacles:
+        """Each vehicle's closest obstacle (robots searched within the activation range).
+
+        With ``rank`` k, its (k+1)-th closest. A batch ``p`` (B, n, 2) with ``alive`` gives
+        (B, n) fields (see :func:`~nsb_gym.controllers.search.closest_obstacles_batch`).
+        """
+        if np.ndim(p) == 3:
+            p = as_batch_positions(p)
+            return self._search_b(p, as_alive(alive, p.shape[:2]), np.inf)
         return self._search(as_positions(p), np.inf)
 
     def _search(self, p, static_range) -> ClosestObstacles:
         """The obstacle of ``rank`` of every vehicle: robots within the robot activation range,
         statics within ``static_range``."""
+        if self._env_count is not None:
+            raise InvalidInput(
+                f"p: a single configuration {p.shape}, but the task holds per-env obstacles for "
+                f"B = {self._env_count} envs (set_obstacles with (B, k, 2) points or (B, k, 2, 2) "
+                f"segments); pass a ({self._env_count}, n, 2) batch with alive, or set shared "
+                f"obstacles")
         if self.rank:
             return _kth_closest(p, self._points, self._segments, self.avoid_robots,
                                 self.robot_activation_range, static_range, self.rank)
@@ -183,8 +241,13 @@ class ObstacleAvoidance(Task):
         return _closest(p, self._points, self._segments, self.avoid_robots,
                         self.robot_activation_range, static_range, self._statics)
 
-    def active(self, p) -> np.ndarray:
-        """Indices of the vehicles whose task is active (its rows, in vehicle order)."""
+    def active(self, p, alive=None) -> np.ndarray:
+        """Indices of the vehicles whose task is active (its rows, in vehicle order).
+
+        For a batch ``p`` (B, n, 2) with ``alive``: the (B, n) bool mask of the existing rows.
+        """
+        if np.ndim(p) == 3:
+            return self._prepare_batch(p, alive).rows
         return self._prepare(as_positions(p)).active
 
     def _prepare(self, p):
@@ -312,8 +375,106 @@ class ObstacleAvoidance(Task):
         mask[s.active] = np.abs(e) > tolerance
         return mask
 
+    # ------------------------------------------------------------------------- batches
+    def _search_b(self, p, alive, static_range) -> ClosestObstacles:
+        B = p.shape[0]
+        if self._env_count is not None and self._env_count != B:
+            raise InvalidInput(f"p: a batch of B = {B} envs, but the task holds per-env obstacles "
+                               f"for B = {self._env_count}")
+        pts, seg = _batch_statics(self._points, self._segments, B)
+        if (self._statics is None and self._env_count is None and not self.rank
+                and p.shape[1] >= _GRID_MIN):
+            self._statics = _Statics(self._points, self._segments)
+        return _closest_batch(p, alive, pts, seg, self.avoid_robots, self.robot_activation_range,
+                              static_range, self.rank, self._statics)
+
+    def _prepare_b(self, p, alive, shared):
+        c = self._search_b(p, alive, self.activation_range)
+        rows = c.dist < np.inf
+        dist = np.where(rows, c.dist, 0.0)
+        dx = p[..., 0] - c.point[..., 0]
+        dy = p[..., 1] - c.point[..., 1]
+        on = dist > 0  # a row of a robot on its obstacle is zero, as in _prepare
+        rx = np.divide(dx, dist, out=np.zeros_like(dx), where=on)
+        ry = np.divide(dy, dist, out=np.zeros_like(dy), where=on)
+        s2 = rx * rx
+        s2 += ry * ry
+        inv = np.where(rows, self._inv_sq(s2), 0.0)
+        ff = None
+        if self._point_vel is not None:
+            moving = rows & (c.kind == KIND_POINT)
+            if moving.any():
+                pv = self._point_vel if self._point_vel.ndim == 3 else self._point_vel[None]
+                j = np.where(moving, c.index, 0)
+                envs = np.arange(p.shape[0])[:, None] if pv.shape[0] > 1 else 0
+                vo = pv[envs, j]  # (B, n, 2)
+                ff = np.where(moving, rx * vo[..., 0] + ry * vo[..., 1], 0.0)
+        return _ObstacleBatch(alive, c, rows, dist, np.stack([rx, ry], axis=-1), inv, ff)
+
+    def _rows_b(self, s):
+        return s.rows
+
+    def _m_b(self, s):
+        return s.n
+
+    def _value_b(self, s):
+        return s.dist
+
+    def _safe_b(self, s):
+        """The safe distance of every slot: a scalar, or (B, n) by the kind of its obstacle."""
+        if self.robot_safe_distance == self.safe_distance:
+            return self.safe_distance
+        return np.where(s.closest.kind == KIND_ROBOT, self.robot_safe_distance, self.safe_distance)
+
+    def _sigma_d_b(self, sigma_d, s):
+        if sigma_d is None:
+            d = self._safe_b(s)
+            return np.maximum(s.dist, d) if self.braking else np.broadcast_to(d, (s.B, s.n))
+        return as_batch_vector(sigma_d, s.B, s.n, "sigma_d", allow_scalar=True)
+
+    def _apply_gain_b(self, e):
+        if not isinstance(self._gain, float):
+            raise InvalidInput(
+                f"gain: ObstacleAvoidance takes only a scalar gain on a batch (its rows are robot "
+                f"slots that exist or not with the geometry); got a {self._gain.shape} matrix")
+        return super()._apply_gain_b(e)
+
+    def _velocity_b(self, s, sigma_d, sigma_d_dot):
+        if s.ff is not None:
+            sigma_d_dot = s.ff if sigma_d_dot is None else (
+                as_batch_vector(sigma_d_dot, s.B, s.n, "sigma_d_dot", allow_scalar=True) + s.ff)
+        return super()._velocity_b(s, sigma_d, sigma_d_dot)
+
+    def _gate_b(self, s, sigma_d, v_lower):
+        keep = s.dist < self._safe_b(s)  # inside d: push out
+        # approaching: the row's distance shrinks under the lower levels' velocity
+        rate = -s.ff if s.ff is not None else np.zeros((s.B, s.n))
+        if v_lower is not None:
+            va = np.asarray(v_lower, dtype=np.float64)
+            if va.shape != (s.B, s.n, 2):
+                raise InvalidInput(f"v_lower: expected shape ({s.B}, {s.n}, 2), got {va.shape}")
+            r = s.r
+            rate = rate + va[..., 0] * r[..., 0] + va[..., 1] * r[..., 1]
+        keep |= rate < 0
+        rows = s.rows & keep
+        return (s, sigma_d) if np.array_equal(rows, s.rows) else (s.with_rows(rows), sigma_d)
+
+    def _pinv_b(self, s, x):
+        c = np.where(s.rows, x * s.inv, 0.0)
+        return s.r * c[..., None]
+
+    def _null_b(self, s, v):
+        r = s.r
+        jv = v[..., 0] * r[..., 0] + v[..., 1] * r[..., 1]
+        c = jv * s.inv
+        return np.where(s.rows[..., None], v - r * c[..., None], v)
+
+    def _active_vehicles_b(self, s, e, tolerance):
+        return s.rows & (np.abs(e) > tolerance)
+
     def __repr__(self) -> str:
-        return (f"ObstacleAvoidance(points={self._points.shape[0]}, segments={self._segments.shape[0]}, "
+        return (f"ObstacleAvoidance(points={self._points.shape[-2]}, "
+                f"segments={self._segments.shape[-3]}, "
                 f"safe_distance={self.safe_distance}, activation_range={self.activation_range}, "
                 f"avoid_robots={self.avoid_robots}, gain={self._gain!r}, rank={self.rank}, "
                 f"braking={self.braking})")
