@@ -13,7 +13,15 @@ from conftest import FEW, PROPS
 from hypothesis import given
 from hypothesis import strategies as st
 
-from nsb_gym.controllers import InvalidInput, ObstacleAvoidance, TaskDefinitionError
+from nsb_gym.controllers import (
+    Barycenter,
+    InvalidInput,
+    ObstacleAvoidance,
+    TaskDefinitionError,
+    compose,
+    layered,
+    motor_schema,
+)
 from nsb_gym.controllers import search as sr
 from nsb_gym.controllers.search import KIND_NONE, KIND_ROBOT, closest_obstacles_batch
 
@@ -302,6 +310,26 @@ def test_batched_priority_stack_bottom_up(seed, B, n):
         np.testing.assert_array_equal(v[b, ~alive[b]], 0.0)
         if idx.size:
             _close(v[b, idx], _bottom_up([ts[b] for ts in singles], p[b, idx], v0[b, idx]))
+
+
+@PROPS
+@given(seed=SEEDS, B=st.integers(1, 6), n=st.integers(1, 9))
+def test_batched_compositions(seed, B, n):
+    """compose, layered and motor_schema of obstacle levels above a barycenter, batched."""
+    rng = np.random.default_rng(seed)
+    p, alive, pts, seg, pv = _scene(rng, B, n)
+    kw = _task_kwargs(rng)
+    batch = [_batch_task(dict(kw, rank=r), pts, seg, pv) for r in range(2)]
+    singles = [_singles(dict(kw, rank=r), B, pts, seg, pv) for r in range(2)]
+    bar, goal = Barycenter(gain=0.7), rng.uniform(0.0, 1.2, 2)
+    for f in (compose, layered, motor_schema):
+        v = f(p, [(batch[0], None), (batch[1], None), (bar, goal)], alive=alive)
+        assert v.shape == (B, n, 2) and np.isfinite(v).all()
+        for b in range(B):
+            idx = np.flatnonzero(alive[b])
+            if idx.size:
+                stack = [(singles[0][b], None), (singles[1][b], None), (bar, goal)]
+                _close(v[b, idx], f(p[b, idx], stack))
 
 
 def test_set_obstacles_forms():
