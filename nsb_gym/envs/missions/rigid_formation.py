@@ -50,12 +50,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...controllers import Barycenter, RigidFormation
+from ..core.batch_scenario import BatchScenario, Layout, batch_norm
 from ..core.config import GroundConfig
 from ..core.geometry import line_offsets, norm, obstacle_violation, sample_positions
 from ..core.scenario import Scenario
 from ..core.supervisor import LITERAL_SUPERVISOR, ObstacleLevels
 
-__all__ = ["RigidFormationConfig", "RigidFormationScenario", "LITERAL_OBSTACLE_RULE"]
+__all__ = ["RigidFormationConfig", "RigidFormationScenario", "RigidFormationBatch",
+           "LITERAL_OBSTACLE_RULE"]
 
 #: constructor kwargs that replace the mission's obstacle supervisor by the thesis' literal rule
 #: (the thesis gain lambda_o stays: 0.5, or 1 in "dynamic_obstacle")
@@ -175,4 +177,115 @@ class RigidFormationScenario(Scenario):
             m.errors["formation"] < self.cfg.success_formation
 
     def draw_extras(self):
+        return {"target": self.sigma_b, "slots": self.sigma_b + self.line}
+
+
+class RigidFormationBatch(BatchScenario):
+    """Mission 2 hooks on a batch of B environments (see the module docstring).
+
+    Every env runs on its own clock: its line is inverted once its own time reaches
+    ``switch_time``, and its ball (``"dynamic_obstacle"``) is pushed while its own time is in
+    ``ball_push_time``.
+    """
+
+    name = RigidFormationScenario.name
+    config_cls = RigidFormationConfig
+    variant_defaults = RigidFormationScenario.variant_defaults
+    n_features = 4
+    reward_weights = RigidFormationScenario.reward_weights
+    error_scales = RigidFormationScenario.error_scales
+
+    def __init__(self, cfg, n_envs=1):
+        super().__init__(cfg, n_envs)
+        self.dynamic = dyn = cfg.variant == "dynamic_obstacle"
+        self.levels = ObstacleLevels(cfg, segments=cfg.segments,
+                                     safe_distance=cfg.ball_safe_distance if dyn else None)
+        self.barycenter = Barycenter(gain=cfg.gain_barycenter)
+        self.formation = RigidFormation(gain=cfg.gain_formation)
+        self.sigma_b = np.asarray(cfg.barycenter, float)
+        self.line = line_offsets(cfg.n_robots, cfg.spacing, cfg.line_angle)
+        self._ball_v = np.asarray(cfg.ball_velocity, float)
+
+    def layout(self):
+        """The arena, the segments (radius 0.005 m) and the ball (radius 0.033 m) if any."""
+        seg = np.asarray(self.cfg.segments, float).reshape(-1, 2, 2)
+        return Layout(self.arena(), segments=seg, segment_radius=0.005,
+                      ball=0.033 if self.dynamic else None)
+
+    def initial_state(self, rng):
+        """One env's start, drawn from ``rng`` as :meth:`RigidFormationScenario.build` does.
+
+        Positions, then headings; the dynamic variant draws nothing and starts its ball at
+        ``ball_start``.
+        """
+        cfg = self.cfg
+        if self.dynamic:
+            p = self.sigma_b + self.line
+            return (p, np.full(cfg.n_robots, cfg.line_angle + np.pi / 2),
+                    np.asarray(cfg.ball_start, float))
+        p = sample_positions(rng, cfg.n_robots, cfg.start_box, 0.2)
+        return p, rng.uniform(-np.pi, np.pi, cfg.n_robots), None
+
+    def ball_script(self, times):
+        """Scripted ball velocities (k, B, 2) m/s at the sub-step times ``times`` (B, k).
+
+        The push while ``t0 <= t < t1`` of each env's own clock, NaN elsewhere (the ball rolls
+        freely).
+        """
+        if not self.dynamic:
+            return None
+        t0, t1 = self.cfg.ball_push_time
+        on = ((t0 <= times) & (times < t1)).T  # (k, B)
+        return np.where(on[..., None], self._ball_v, np.nan)
+
+    def offsets(self, t: np.ndarray) -> np.ndarray:
+        """Desired offsets (B, n, 2) at the envs' times ``t`` (B,).
+
+        Each env's line is inverted once its own time reaches ``switch_time``.
+        """
+        line = self.line
+        st = self.cfg.switch_time
+        if st is None:
+            return np.broadcast_to(line, (t.shape[0],) + line.shape)
+        return np.where((t >= st)[:, None, None], line[::-1], line)
+
+    def stack(self, snap):
+        """Obstacle levels, barycenter, formation (offsets (B, 2n) per env)."""
+        self.levels.track(snap.ball, snap.ball_velocity)
+        B = snap.positions.shape[0]
+        return self.levels.rows() + [
+            (self.barycenter, self.sigma_b),
+            (self.formation, self.offsets(snap.time).reshape(B, -1))]
+
+    def _e(self, snap):
+        return self.per_snapshot(snap, self._errors_of)
+
+    def _errors_of(self, snap):
+        p, a = snap.positions, snap.alive
+        # the mean of the live robots (as p.mean(0) of the single env's live rows)
+        cnt = np.maximum(a.sum(axis=1), 1)[:, None]
+        mean = np.where(a[..., None], p, 0.0).sum(axis=1) / cnt
+        ef = self.offsets(snap.time) - (p - mean[:, None, :])
+        return self.sigma_b - mean, np.where(a[..., None], ef, 0.0)
+
+    def errors(self, snap):
+        """Obstacle violation, |e_b| and |e_f| (B,) of each env."""
+        self.levels.track(snap.ball, snap.ball_velocity)
+        eb, ef = self._e(snap)
+        return {"obstacle": self.obstacle_violation(snap), "barycenter": batch_norm(eb),
+                "formation": batch_norm(ef)}
+
+    def agent_features(self, snap):
+        """(B, n, 4): the shared barycenter error and each agent's formation error."""
+        eb, ef = self._e(snap)
+        # eb as (B, 1, 2): a (B, 2) block would read as one column per agent when n == 2
+        return self.pack_features(snap, eb[:, None, :], ef)
+
+    def success(self, m):
+        """(B,) |e_b| < 0.03 m and |e_f| < 0.05 m."""
+        return (m.errors["barycenter"] < self.cfg.success_barycenter) & \
+            (m.errors["formation"] < self.cfg.success_formation)
+
+    def draw_extras(self, b):
+        """The target and the (not inverted) slots, as the single env draws them."""
         return {"target": self.sigma_b, "slots": self.sigma_b + self.line}
