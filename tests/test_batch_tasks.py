@@ -526,3 +526,27 @@ def test_obstacle_stack_matches_single(seed, B, n, method, braking):
         a = alive[b]
         if a.any():
             close(v[b][a], combine(p[b][a], stack, method), f"{method} env {b}")
+
+
+# ------------------------------------------------------------------------------------------------
+# 7. the batched barycenter adds the robots in the single path's order (bit for bit): what keeps
+#    coincident-robot configurations, whose deviations are pure rounding, equal to 1e-12
+# ------------------------------------------------------------------------------------------------
+@FEW
+@given(seed=SEEDS, B=st.sampled_from([1, 2, 3, 17, 70]), n=st.integers(1, 40))
+def test_batched_barycenter_is_bit_exact(seed, B, n):
+    from nsb_gym.controllers.tasks import _Batch, _zmean
+
+    rng = np.random.default_rng(seed)
+    p = rng.normal(size=(B, n, 2)) * 10.0 ** rng.uniform(-6, 6, (B, n, 2))
+    alive = rng.random((B, n)) < 0.8
+    g = _Batch(p, alive)
+    mean = g.mean.view(np.float64).reshape(B, 2)
+    d = g.d.view(np.float64).reshape(B, n, 2)
+    for b in range(B):
+        a = alive[b]
+        if a.any():
+            c = _zmean(np.ascontiguousarray(p[b][a]))
+            assert mean[b].tolist() == [c.real, c.imag]
+            np.testing.assert_array_equal(d[b][a], p[b][a] - [c.real, c.imag])
+        assert np.all(d[b][~a] == 0.0)

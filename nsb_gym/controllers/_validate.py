@@ -143,20 +143,17 @@ def as_batch_vector(x, B: int, m: int, name: str, allow_scalar: bool = False) ->
     (B, m) array gives one per env; (m/2, 2) and (B, m/2, 2) are flattened; a scalar is
     broadcast if ``allow_scalar``."""
     a = np.asarray(x, dtype=np.float64)
-    if a.shape == (B, m):
-        pass
-    elif a.shape == (m,):
-        a = np.broadcast_to(a, (B, m))
-    elif allow_scalar and a.ndim == 0:
-        a = np.full((B, m), float(a))
-    elif a.ndim >= 2 and a.shape[-1] == 2 and a.size in (m, B * m) and a.ndim <= 3:
-        a = np.broadcast_to(a.reshape(-1, m), (B, m))
-    else:
+    shared = a.shape == (m,) or (allow_scalar and a.ndim == 0) or (
+        a.ndim in (2, 3) and a.shape[-1] == 2 and a.size == m)
+    if not (shared or a.shape == (B, m) or (a.ndim in (2, 3) and a.shape[-1] == 2
+                                           and a.size == B * m)):
         hint = " or a scalar" if allow_scalar else ""
         raise InvalidInput(f"{name}: expected shape ({m},) or ({B}, {m}){hint}, got {a.shape}")
-    if not _all_finite(np.ascontiguousarray(a)):
+    if not _all_finite(a):  # before broadcasting: each value once
         raise InvalidInput(f"{name}: contains NaN or inf")
-    return a
+    if a.ndim == 0:
+        return np.full((B, m), float(a))
+    return np.broadcast_to(a.reshape(-1, m), (B, m)) if shared else a.reshape(B, m)
 
 
 def as_batch_velocities(v, B: int, n: int, name: str = "v") -> np.ndarray:

@@ -412,16 +412,18 @@ class Barycenter(Task):
         return s.rows_env(2)
 
     def _value_b(self, s):
-        return s.mean.copy()
+        return s.mean.view(np.float64).reshape(s.B, 2).copy()
 
     def _pinv_b(self, s, x):
-        v = np.broadcast_to(x[:, None, :], (s.B, s.n, 2))
-        return v.copy() if s.full else np.where(s.am, v, 0.0)
+        xz = _bz(x.reshape(s.B, 1, 2))
+        v = np.empty((s.B, s.n), dtype=np.complex128)
+        v[...] = xz
+        return _bf(s.masked(v))
 
     def _null_b(self, s, v):
-        out = v - s.mean_of(v)[:, None, :]
-        return out if s.full else np.where(s.am, out, v)
-
+        vz = _bz(v)
+        out = vz - s.mean_of(vz)[:, None]
+        return _bf(out if s.full else np.where(s.alive, out, vz))
 
 class _Deviation:
     """Shared geometry of the barycenter and spread tasks: the barycenter ``mean`` (x + iy) and
@@ -452,54 +454,50 @@ def _deviation(p, shared: dict) -> _Deviation:
 class _Batch:
     """Bookkeeping and deviation geometry of a batch p (B, n, 2) with ``alive`` (B, n).
 
-    One per stack evaluation (``shared[_Batch]``, the batched :func:`_deviation`). ``count`` is
-    the number of robots of each env, ``cnt`` the same as floats (1 for an empty env, so that
-    every division stays finite), ``full`` whether every robot of every env is alive,
-    ``nonempty`` whether every env has a robot. The barycenter ``mean`` (B, 2) and the deviations
-    ``d`` (B, n, 2) (0 in dead slots) are computed on first use, in the single path's order of
+    One per stack evaluation (``shared[_Batch]``, the batched :func:`_deviation`). Positions are
+    held as (B, n) complex x + iy (``z``), as the single path does with :func:`_z`: NumPy's
+    broadcasts over a trailing axis of two are slow, complex ones are not. ``count`` is the number
+    of robots of each env (float), ``cnt`` the same with 1 for an empty env (so that every
+    division stays finite), ``full`` whether every robot of every env is alive, ``nonempty``
+    whether every env has a robot. The barycenter ``mean`` (B,) complex and the deviations ``d``
+    (B, n) complex (0 in dead slots) are computed on first use, in the single path's order of
     additions (robot after robot), so they equal it bit for bit.
     """
 
-    __slots__ = ("B", "n", "alive", "count", "cnt", "full", "nonempty", "p", "_am", "_mean", "_d")
+    __slots__ = ("B", "n", "alive", "count", "cnt", "full", "nonempty", "p", "z", "_mean", "_d")
 
     def __init__(self, p, alive):
-        self.B, self.n = p.shape[0], p.shape[1]
+        self.B, self.n = B, n = p.shape[0], p.shape[1]
         self.p, self.alive = p, alive
-        self.count = np.count_nonzero(alive, axis=1)
-        lo = int(self.count.min())
-        self.full, self.nonempty = lo == self.n, lo > 0
-        self.cnt = np.maximum(self.count, 1).astype(np.float64)
-        self._am = self._mean = self._d = None
+        self.z = _bz(p)
+        self.full = bool(alive.all())
+        self.count = np.full(B, float(n)) if self.full else alive @ np.ones(n)
+        self.nonempty = self.full or bool(self.count.min() > 0)
+        self.cnt = self.count if self.nonempty else np.maximum(self.count, 1.0)
+        self._mean = self._d = None
 
-    @property
-    def am(self) -> np.ndarray:
-        """``alive`` as (B, n, 1), to mask (B, n, 2) arrays."""
-        if self._am is None:
-            self._am = self.alive[:, :, None]
-        return self._am
+    def masked(self, z: np.ndarray) -> np.ndarray:
+        """(B, n) complex ``z`` with the dead slots set to 0 (``z`` itself when all are alive)."""
+        return z if self.full else np.where(self.alive, z, 0.0)
 
-    def masked(self, a: np.ndarray) -> np.ndarray:
-        """(B, n, 2) ``a`` with the dead slots set to 0 (``a`` itself when all are alive)."""
-        return a if self.full else np.where(self.am, a, 0.0)
-
-    def mean_of(self, a: np.ndarray) -> np.ndarray:
-        """Mean over the alive robots of each env of (B, n, 2) ``a``, (B, 2).
+    def mean_of(self, z: np.ndarray) -> np.ndarray:
+        """Mean over the alive robots of each env of (B, n) complex ``z``, (B,) complex.
 
         0 for an empty env; robot after robot, as :func:`_zmean` (adding a dead slot's 0.0 is
         exact, so the floats are the single path's).
         """
-        return np.add.accumulate(self.masked(a), axis=1)[:, -1] / self.cnt[:, None]
+        return _zdiv(_zsum(self.masked(z)), self.cnt)
 
     @property
     def mean(self) -> np.ndarray:
         if self._mean is None:
-            self._mean = self.mean_of(self.p)
+            self._mean = self.mean_of(self.z)
         return self._mean
 
     @property
     def d(self) -> np.ndarray:
         if self._d is None:
-            self._d = self.masked(self.p - self.mean[:, None, :])
+            self._d = self.masked(self.z - self.mean[:, None])
         return self._d
 
     def rows_env(self, m: int):
@@ -527,9 +525,67 @@ class _BState:
         self.__dict__.update(arrays)
 
 
-def _rowsum(a: np.ndarray) -> np.ndarray:
-    """Sum over the robots of (B, n, 2) ``a``, (B, 2), robot after robot (as :func:`_colsum`)."""
-    return np.add.accumulate(a, axis=1)[:, -1]
+def _bz(a: np.ndarray) -> np.ndarray:
+    """A (B, n, 2) float64 array as (B, n) complex x + iy (a view when C-contiguous)."""
+    a = np.ascontiguousarray(a)
+    return a.view(np.complex128).reshape(a.shape[0], a.shape[1])
+
+
+def _bf(z: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`_bz`: (B, n) complex as a (B, n, 2) float64 array (a view)."""
+    return z.view(np.float64).reshape(z.shape[0], z.shape[1], 2)
+
+
+def _zsum(z: np.ndarray) -> np.ndarray:
+    """Sum over the robots of (B, n) complex ``z``, (B,), robot after robot as :func:`_colsum`.
+
+    The rows of the contiguous (n, B) transpose are added one after the other; a single env is
+    accumulated instead (NumPy would sum one contiguous row pairwise).
+    """
+    if z.shape[0] == 1:
+        return np.add.accumulate(z, axis=1)[:, -1]
+    return np.add.reduce(np.ascontiguousarray(z.T), axis=0)
+
+
+def _zdiv(z: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Complex ``z`` divided by float ``c`` part by part.
+
+    NumPy's complex / float is a complex division, which does not always round as x / c, y / c.
+    """
+    out = np.empty(z.shape, dtype=np.complex128)
+    np.divide(z.real, c, out=out.real)
+    np.divide(z.imag, c, out=out.imag)
+    return out
+
+
+def _zdot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Per robot x_a x_b + y_a y_b of (B, n) complex ``a`` and ``b``, (B, n) float.
+
+    The same two-term sum as the single path's ``einsum("ij,ij->i")``.
+    """
+    out = a.real * b.real
+    out += a.imag * b.imag
+    return out
+
+
+def _env_dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Per env sum over robots and axes of a * b for (B, n) complex ``a``, ``b``, (B,) float."""
+    B = a.shape[0]
+    return np.einsum("bi,bi->b", a.view(np.float64).reshape(B, -1),
+                     b.view(np.float64).reshape(B, -1))
+
+
+def _scale_parts(z: np.ndarray, cx: np.ndarray, cy: np.ndarray) -> np.ndarray:
+    """(B, n) complex ``z`` with its x parts scaled by ``cx`` (B,) and y parts by ``cy``."""
+    out = np.empty(z.shape, dtype=np.complex128)
+    np.multiply(z.real, cx[:, None], out=out.real)
+    np.multiply(z.imag, cy[:, None], out=out.imag)
+    return out
+
+
+def _batch_x(x: np.ndarray, B: int, n: int) -> np.ndarray:
+    """(B, 2n) row values as (B, n) complex, one per robot."""
+    return _bz(x.reshape(B, n, 2))
 
 
 class _AxisDeviation:
@@ -580,7 +636,7 @@ class Variance(Task):
     # batches: S = sum |d_i|^2 per env, k = 2 / n, inv = damped 1 / (k^2 S)
     def _prepare_b(self, p, alive, shared):
         g = _batch(p, alive, shared)
-        S = np.einsum("bij,bij->b", g.d, g.d)
+        S = _env_dot(g.d, g.d)
         k = 2.0 / g.cnt
         return _BState(g, S=S, k=k, inv=self._inv_sq_b(k**2 * S))
 
@@ -594,12 +650,12 @@ class Variance(Task):
         return (s.S / s.g.cnt)[:, None]
 
     def _pinv_b(self, s, x):
-        return s.g.d * ((s.k * x[:, 0]) * s.inv)[:, None, None]
+        return _bf(s.g.d * ((s.k * x[:, 0]) * s.inv)[:, None])
 
     def _null_b(self, s, v):
-        jv = s.k * np.einsum("bij,bij->b", s.g.d, v)
-        return v - s.g.d * ((s.k * jv) * s.inv)[:, None, None]
-
+        vz = _bz(v)
+        jv = s.k * _env_dot(s.g.d, vz)
+        return _bf(vz - s.g.d * ((s.k * jv) * s.inv)[:, None])
 
 class AxisVariance(Task):
     r"""Per-axis platoon variance (4.7 in the plane): :math:`\sigma_v = \frac1n \sum_i
@@ -648,12 +704,16 @@ class AxisVariance(Task):
         J[1, 1::2] = (2.0 / s.n) * s.d[:, 1]
         return J
 
-    # batches: sq (B, 2) the per-axis sums of squares, k = 2 / n (B, 1), inv (B, 2) damped
+    # batches: sq (B,) complex, the per-axis sums of squares as x + iy; k = 2 / n (B,); invx,
+    # invy (B,) damped
     def _prepare_b(self, p, alive, shared):
         g = _batch(p, alive, shared)
-        sq = _rowsum(g.d * g.d)
-        k = (2.0 / g.cnt)[:, None]
-        return _BState(g, sq=sq, k=k, inv=self._inv_sq_b(k**2 * sq))
+        dF = _bf(g.d)
+        sq = _zsum(_bz(dF * dF))
+        k = 2.0 / g.cnt
+        k2 = k**2
+        return _BState(g, sq=sq, k=k, invx=self._inv_sq_b(k2 * sq.real),
+                       invy=self._inv_sq_b(k2 * sq.imag))
 
     def _m_b(self, s):
         return 2
@@ -662,15 +722,22 @@ class AxisVariance(Task):
         return s.g.rows_env(2)
 
     def _value_b(self, s):
-        return s.sq / s.g.cnt[:, None]
+        out = np.empty((s.B, 2))
+        np.divide(s.sq.real, s.g.cnt, out=out[:, 0])
+        np.divide(s.sq.imag, s.g.cnt, out=out[:, 1])
+        return out
 
     def _pinv_b(self, s, x):
-        return s.g.d * ((s.k * x) * s.inv)[:, None, :]
+        k = s.k
+        return _bf(_scale_parts(s.g.d, (k * x[:, 0]) * s.invx, (k * x[:, 1]) * s.invy))
 
     def _null_b(self, s, v):
-        j = s.k * _rowsum(s.g.d * v)
-        return v - s.g.d * ((s.k * j) * s.inv)[:, None, :]
-
+        vz = _bz(v)
+        d = s.g.d
+        j = _zsum(_bz(_bf(d) * v))
+        k = s.k
+        jx, jy = k * j.real, k * j.imag
+        return _bf(vz - _scale_parts(d, (k * jx) * s.invx, (k * jy) * s.invy))
 
 class RigidFormation(Task):
     r"""Rigid formation relative to the barycenter (4.1.4): :math:`\sigma_f = [p_i - \bar p]_i \in R^{2n}`.
@@ -721,16 +788,17 @@ class RigidFormation(Task):
         return s.rows_robot(2)
 
     def _value_b(self, s):
-        return s.d.reshape(s.B, 2 * s.n).copy()
+        return s.d.view(np.float64).reshape(s.B, 2 * s.n).copy()
 
     def _pinv_b(self, s, x):
-        x = s.masked(x.reshape(s.B, s.n, 2))
-        return s.masked(x - s.mean_of(x)[:, None, :])
+        xz = s.masked(_batch_x(x, s.B, s.n))
+        return _bf(s.masked(xz - s.mean_of(xz)[:, None]))
 
     def _null_b(self, s, v):
-        c = np.broadcast_to(s.mean_of(v)[:, None, :], v.shape)
-        return c.copy() if s.full else np.where(s.am, c, v)
-
+        vz = _bz(v)
+        c = np.empty((s.B, s.n), dtype=np.complex128)
+        c[...] = s.mean_of(vz)[:, None]
+        return _bf(c if s.full else np.where(s.alive, c, vz))
 
 def _as_center(c, name: str) -> np.ndarray:
     a = np.asarray(c, dtype=np.float64)
@@ -775,15 +843,14 @@ def _as_points_or_point(c, name: str):
     return _as_center(a, name), None
 
 
-def _batch_point(point, per_env, B: int, name: str) -> np.ndarray:
-    """The task's point for a batch of B envs, (B or 1, 1, 2) to broadcast against p."""
+def _batch_point(point, per_env, B: int, name: str):
+    """The task's point for a batch of B envs as x + iy: a complex, or (B, 1) complex per env."""
     if per_env is None:
-        return point[None, None, :]
+        return complex(point[0], point[1])
     if per_env.shape[0] != B:
         raise InvalidInput(f"{name}: {per_env.shape[0]} per-env points (B, 2) but the batch has "
                            f"B = {B} envs")
-    return per_env[:, None, :]
-
+    return _bz(per_env.reshape(B, 1, 2))
 
 class _RowBlocks:
     """Geometry of tasks with one row per vehicle, row i = d_i^T on vehicle i's columns."""
@@ -851,11 +918,11 @@ class Circle(Task):
     def _active_vehicles(self, s, e, tolerance):
         return np.abs(e) > tolerance
 
-    # batches: d (B, n, 2) = p - c (0 for dead robots), s2 = |d_i|^2, inv damped 1 / s2
+    # batches: d (B, n) complex = p - c (0 for dead robots), s2 = |d_i|^2, inv damped 1 / s2
     def _prepare_b(self, p, alive, shared):
         g = _batch(p, alive, shared)
-        d = g.masked(p - _batch_point(self._center, self._center_b, g.B, "center"))
-        s2 = np.einsum("bij,bij->bi", d, d)
+        d = g.masked(g.z - _batch_point(self._center, self._center_b, g.B, "center"))
+        s2 = _zdot(d, d)
         return _BState(g, d=d, s2=s2, inv=self._inv_sq_b(s2))
 
     def _m_b(self, s):
@@ -868,14 +935,14 @@ class Circle(Task):
         return 0.5 * s.s2
 
     def _pinv_b(self, s, x):
-        return s.d * (x * s.inv)[:, :, None]
+        return _bf(s.d * (x * s.inv))
 
     def _null_b(self, s, v):
-        return v - s.d * (np.einsum("bij,bij->bi", s.d, v) * s.inv)[:, :, None]
+        vz = _bz(v)
+        return _bf(vz - s.d * (_zdot(s.d, vz) * s.inv))
 
     def _active_vehicles_b(self, s, e, tolerance):
         return (np.abs(e) > tolerance) & s.alive
-
 
 def _cycled(a: np.ndarray, shift: int) -> np.ndarray:
     """``np.roll(a, shift, axis=0)`` for shift = +1 or -1, a copy (without roll's Python
@@ -960,30 +1027,29 @@ class Perimeter(Task):
     def _prepare_b(self, p, alive, shared):
         g = _batch(p, alive, shared)
         B, n = g.B, g.n
-        rel = p - _batch_point(self._target, self._target_b, B, "target")
-        ang = np.arctan2(rel[:, :, 1], rel[:, :, 0])
+        rel = g.z - _batch_point(self._target, self._target_b, B, "target")
+        ang = np.arctan2(rel.imag, rel.real)
         if not g.full:
             ang = np.where(alive, ang, np.inf)
-        order = np.argsort(ang, axis=1, kind="stable")[:, :, None]  # alive robots first, by angle
-        q = np.take_along_axis(p, order, axis=1)
+        order = np.argsort(ang, axis=1, kind="stable")  # alive robots first, by angle
+        q = np.take_along_axis(g.z, order, axis=1)
         j = np.arange(n)
-        k = np.maximum(g.count, 1)[:, None]  # the polygon of env b has count[b] corners
-        prev = ((j - 1) % k)[:, :, None]
-        side = q - np.take_along_axis(q, prev, axis=1)  # side_j = p_kj - p_kj-1
-        corner = (j < g.count[:, None])[:, :, None]
+        k = np.maximum(g.count, 1.0).astype(np.intp)[:, None]  # env b's polygon: count[b] corners
+        side = q - np.take_along_axis(q, (j - 1) % k, axis=1)  # side_j = p_kj - p_kj-1
+        corner = j < g.count[:, None]
         if not g.full:
             side = np.where(corner, side, 0.0)
-        sx, sy = side[:, :, 0], side[:, :, 1]
-        length = np.sqrt(sx * sx + sy * sy)
-        lb = length[:, :, None]
-        u = np.divide(side, lb, out=np.zeros_like(side), where=lb > 0)
-        nxt = ((j + 1) % k)[:, :, None]
-        row_sorted = u - np.take_along_axis(u, nxt, axis=1)  # u_j - u_j+1
+        length = np.sqrt(_zdot(side, side))
+        u = np.zeros((B, n), dtype=np.complex128)
+        pos = length > 0
+        np.divide(side.real, length, out=u.real, where=pos)
+        np.divide(side.imag, length, out=u.imag, where=pos)
+        row_sorted = u - np.take_along_axis(u, (j + 1) % k, axis=1)  # u_j - u_j+1
         if not g.full:
             row_sorted = np.where(corner, row_sorted, 0.0)
         row = np.empty_like(row_sorted)
         np.put_along_axis(row, order, row_sorted, axis=1)
-        inv = self._inv_sq_b(np.einsum("bij,bij->b", row, row))
+        inv = self._inv_sq_b(_env_dot(row, row))
         return _BState(g, row=row, length=length.sum(axis=1), inv=inv)
 
     def _m_b(self, s):
@@ -996,12 +1062,12 @@ class Perimeter(Task):
         return s.length[:, None].copy()
 
     def _pinv_b(self, s, x):
-        return s.row * (x[:, 0] * s.inv)[:, None, None]
+        return _bf(s.row * (x[:, 0] * s.inv)[:, None])
 
     def _null_b(self, s, v):
-        jv = np.einsum("bij,bij->b", s.row, v)
-        return v - s.row * (jv * s.inv)[:, None, None]
-
+        vz = _bz(v)
+        jv = _env_dot(s.row, vz)
+        return _bf(vz - s.row * (jv * s.inv)[:, None])
 
 class MoveToGoal(Task):
     r"""Move to goal (3.4.2): :math:`\sigma = p`, :math:`J = I`, so :math:`v = \dot p_d + \Lambda(p_d - p)`.
@@ -1050,13 +1116,13 @@ class MoveToGoal(Task):
         return s.rows_robot(2)
 
     def _value_b(self, s):
-        return s.masked(s.p).reshape(s.B, 2 * s.n).copy()
+        return s.masked(s.z).view(np.float64).reshape(s.B, 2 * s.n).copy()
 
     def _pinv_b(self, s, x):
-        return s.masked(x.reshape(s.B, s.n, 2)).copy()
+        return _bf(s.masked(_batch_x(x, s.B, s.n)).copy())
 
     def _null_b(self, s, v):
-        return np.zeros_like(v) if s.full else np.where(s.am, 0.0, v)
+        return np.zeros_like(v) if s.full else _bf(np.where(s.alive, 0.0, _bz(v)))
 
     def _active_vehicles_b(self, s, e, tolerance):
         e = e.reshape(s.B, s.n, 2)
