@@ -163,3 +163,24 @@ def test_render_draws_the_chosen_env():
     single.reset(seed=2)
     np.testing.assert_array_equal(f2, single.render())
     venv.close()
+
+
+def test_partial_reset_keeps_the_other_envs_state():
+    """An autoreset of some envs leaves the others' true and measured state, clocks and metrics."""
+    venv = load("barycenter_variance").VectorEnv(num_envs=3, variant="hard")
+    venv.reset(seed=0)
+    for _ in range(5):
+        venv.step(venv.expert_action())
+    sim = venv.sim
+    before = sim.snap, sim.true_positions.copy(), sim.time.copy(), sim.metrics
+    mask = np.array([True, False, True])
+    sim.reset(envs=mask)
+    snap, p, t, m = before
+    for b in (1,):
+        np.testing.assert_array_equal(sim.snap.positions[b], snap.positions[b])
+        np.testing.assert_array_equal(sim.snap.headings[b], snap.headings[b])
+        np.testing.assert_array_equal(sim.true_positions[b], p[b])
+        assert sim.time[b] == t[b] and sim.metrics.new_contacts[b] == m.new_contacts[b]
+        assert sim.metrics.errors["barycenter"][b] == m.errors["barycenter"][b]
+    assert (sim.time[mask] == 0).all()
+    assert not np.array_equal(sim.snap.positions[0], sim.true_positions[0])  # fresh noise

@@ -119,8 +119,9 @@ class BatchScenario(ABC):
         return np.fmax.reduce(gap, axis=1, initial=0.0)
 
     def pack_features(self, snap, *blocks) -> np.ndarray:
-        """Per-agent features (B, n, k) from blocks that are shared by the agents of an env
-        (B, c) or per agent (B, n, c) (or (B, n) for one column); lost robots' rows are 0."""
+        """Per-agent features (B, n, k) from blocks shared by the agents of an env, (B,) or
+        (B, c), or per agent, (B, n, c) (a per-agent column is (B, n, 1): a 2-D block is always
+        shared, so that n = c cannot be mistaken); lost robots' rows are 0."""
         B, n = snap.alive.shape
         cols = []
         for blk in blocks:
@@ -128,7 +129,7 @@ class BatchScenario(ABC):
             if blk.ndim == 1:
                 blk = blk[:, None, None]
             elif blk.ndim == 2:
-                blk = blk[:, None, :] if blk.shape != (B, n) else blk[..., None]
+                blk = blk[:, None, :]
             cols.append(np.broadcast_to(blk, (B, n, blk.shape[-1])))
         out = np.concatenate(cols, axis=2) if cols else np.zeros((B, n, 0))
         return np.where(snap.alive[..., None], out, 0.0)

@@ -211,7 +211,8 @@ class BatchSim:
     # ------------------------------------------------------------------ state
     def refresh(self, envs=None):
         """Read the world and draw a new measured snapshot for the environments ``envs`` (B,)
-        bool (None: all; the others keep no fresh noise: they are about to be reset)."""
+        bool (None: all); the others keep their measured state (their world did not change, or
+        they are about to be reset)."""
         p, th, v, (bp, bv) = self.world.read()
         self.true_positions, self.true_headings, self.velocities = p, th, v
         alive = self.world.alive.copy()
@@ -220,6 +221,10 @@ class BatchSim:
         if cfg.position_noise > 0 or cfg.heading_noise > 0:
             mp, mth = p.copy(), th.copy()
             envs = self._all if envs is None else envs
+            if self.snap is not None and not envs.all():
+                # the other envs' world did not change: they keep their measured snapshot
+                keep = ~envs
+                mp[keep], mth[keep] = self.snap.positions[keep], self.snap.headings[keep]
             for b in np.flatnonzero(envs):
                 a = alive[b]
                 rng = self.rngs[b]
