@@ -34,7 +34,7 @@ import numpy as np
 
 from ._validate import as_alive, as_batch_positions, as_positions
 from .errors import InvalidInput
-from .tasks import Task
+from .tasks import Task, _bf, _bz, _zdot
 
 __all__ = ["compose", "compose_terms", "layered", "motor_schema", "combine", "saturate",
            "LevelTerm", "ComposeTerms", "METHODS"]
@@ -100,7 +100,8 @@ def _saturate_b(v, max_speed, mode, alive):
     if np.any(np.isnan(vmax)) or np.any(vmax < 0):
         raise InvalidInput(f"max_speed: must be >= 0, got {max_speed}")
     full = bool(alive.all())
-    norm = np.sqrt(np.einsum("bij,bij->bi", v, v))
+    z = _bz(v)  # (B, n) complex x + iy: no broadcast over a trailing axis of two
+    norm = np.sqrt(_zdot(z, z))  # the single path's einsum("ij,ij->i", v, v), bit for bit
     if mode == "per_robot":
         if vmax.shape not in ((), v.shape[1:2], v.shape[:2]):
             raise InvalidInput(f"max_speed: expected a scalar, ({v.shape[1]},) or {v.shape[:2]} "
@@ -109,13 +110,13 @@ def _saturate_b(v, max_speed, mode, alive):
         scale = np.minimum(1.0, np.divide(vm, norm, out=np.ones_like(norm), where=norm > vm))
         if not full:
             scale[~alive] = 1.0
-        return v * scale[:, :, None]
+        return _bf(z * scale)
     if vmax.ndim != 0:
         raise InvalidInput("max_speed: uniform saturation takes a scalar max_speed")
     peak = (norm if full else np.where(alive, norm, 0.0)).max(axis=1, initial=0.0)
     factor = np.divide(float(vmax), peak, out=np.ones_like(peak), where=peak > vmax)
-    out = v * factor[:, None, None]
-    return out if full else np.where(alive[:, :, None], out, v)
+    out = z * factor[:, None]
+    return _bf(out if full else np.where(alive, out, z))
 
 
 def _levels(stack):
