@@ -425,6 +425,7 @@ class Barycenter(Task):
         out = vz - s.mean_of(vz)[:, None]
         return _bf(out if s.full else np.where(s.alive, out, vz))
 
+
 class _Deviation:
     """Shared geometry of the barycenter and spread tasks: the barycenter ``mean`` (x + iy) and
     the deviations ``d`` (n, 2) from it (computed on first use)."""
@@ -657,6 +658,7 @@ class Variance(Task):
         jv = s.k * _env_dot(s.g.d, vz)
         return _bf(vz - s.g.d * ((s.k * jv) * s.inv)[:, None])
 
+
 class AxisVariance(Task):
     r"""Per-axis platoon variance (4.7 in the plane): :math:`\sigma_v = \frac1n \sum_i
     [(x_i - \bar x)^2, (y_i - \bar y)^2]`.
@@ -739,6 +741,7 @@ class AxisVariance(Task):
         jx, jy = k * j.real, k * j.imag
         return _bf(vz - _scale_parts(d, (k * jx) * s.invx, (k * jy) * s.invy))
 
+
 class RigidFormation(Task):
     r"""Rigid formation relative to the barycenter (4.1.4): :math:`\sigma_f = [p_i - \bar p]_i \in R^{2n}`.
 
@@ -800,6 +803,7 @@ class RigidFormation(Task):
         c[...] = s.mean_of(vz)[:, None]
         return _bf(c if s.full else np.where(s.alive, c, vz))
 
+
 def _as_center(c, name: str) -> np.ndarray:
     a = np.asarray(c, dtype=np.float64)
     if a.shape != (2,):
@@ -851,6 +855,7 @@ def _batch_point(point, per_env, B: int, name: str):
         raise InvalidInput(f"{name}: {per_env.shape[0]} per-env points (B, 2) but the batch has "
                            f"B = {B} envs")
     return _bz(per_env.reshape(B, 1, 2))
+
 
 class _RowBlocks:
     """Geometry of tasks with one row per vehicle, row i = d_i^T on vehicle i's columns."""
@@ -943,6 +948,7 @@ class Circle(Task):
 
     def _active_vehicles_b(self, s, e, tolerance):
         return (np.abs(e) > tolerance) & s.alive
+
 
 def _cycled(a: np.ndarray, shift: int) -> np.ndarray:
     """``np.roll(a, shift, axis=0)`` for shift = +1 or -1, a copy (without roll's Python
@@ -1068,6 +1074,7 @@ class Perimeter(Task):
         vz = _bz(v)
         jv = _env_dot(s.row, vz)
         return _bf(vz - s.row * (jv * s.inv)[:, None])
+
 
 class MoveToGoal(Task):
     r"""Move to goal (3.4.2): :math:`\sigma = p`, :math:`J = I`, so :math:`v = \dot p_d + \Lambda(p_d - p)`.
