@@ -11,7 +11,8 @@ sub-step and the state read once per control step:
 
 The robots oscillate (velocity ``v`` then ``-v`` on alternate control steps), so no contact
 happens. Agent-steps/s = B * 7 * control steps per second, the best of ``--repeats`` windows
-(after a warm-up) timed with ``time.perf_counter``; each window lasts about ``--seconds``.
+(after a warm-up) timed with ``time.perf_counter``; each window lasts about ``--seconds``, and
+the three variants' windows alternate (the machine may be shared: its load then hits all three).
 
 Run: ``python benchmarks/bench_world.py [--sizes 1 16 64 256 1024] [--repeats 3]``
 """
@@ -46,15 +47,25 @@ def _commands(B, rng):
     return vel, om
 
 
-def _best_rate(step, steps, repeats, warmup):
-    for _ in range(warmup):
-        step()
-    best = 0.0
-    for _ in range(repeats):
+def _best_rates(steps_fns, repeats, seconds, warmup=5):
+    """Control steps per second of each ``step()``, the best of ``repeats`` windows of about
+    ``seconds``; the variants' windows are interleaved (round robin), so that a change of the
+    machine's load hits all of them alike."""
+    counts = []
+    for step in steps_fns:
         t0 = time.perf_counter()
-        for _ in range(steps):
+        step()  # size the window from one step
+        once = max(time.perf_counter() - t0, 1e-6)
+        counts.append(max(3, int(seconds / once)))
+        for _ in range(min(counts[-1], warmup)):
             step()
-        best = max(best, steps / (time.perf_counter() - t0))
+    best = [0.0] * len(steps_fns)
+    for _ in range(repeats):
+        for j, (step, steps) in enumerate(zip(steps_fns, counts, strict=True)):
+            t0 = time.perf_counter()
+            for _ in range(steps):
+                step()
+            best[j] = max(best[j], steps / (time.perf_counter() - t0))
     return best
 
 
@@ -146,14 +157,8 @@ def main():
           "| bare Pymunk floor (agent-steps/s) | BatchWorld / World | floor / BatchWorld |")
     print("|---:|---:|---:|---:|---:|---:|---:|")
     for B in args.sizes:
-        rates = []
-        for make in (make_batch, make_worlds, make_floor):
-            step = make(B, np.random.default_rng(0))
-            t0 = time.perf_counter()
-            step()  # size the window from one step
-            once = max(time.perf_counter() - t0, 1e-6)
-            steps = max(3, int(args.seconds / once))
-            rates.append(_best_rate(step, steps, args.repeats, warmup=min(steps, 5)) * B * N_ROBOTS)
+        fns = [make(B, np.random.default_rng(0)) for make in (make_batch, make_worlds, make_floor)]
+        rates = [r * B * N_ROBOTS for r in _best_rates(fns, args.repeats, args.seconds)]
         bw, ws, fl = rates
         print(f"| {B} | {B * N_ROBOTS} | {bw:.3g} | {ws:.3g} | {fl:.3g} | {bw / ws:.2f} "
               f"| {fl / bw:.2f} |", flush=True)
