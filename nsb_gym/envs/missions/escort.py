@@ -40,12 +40,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...controllers import Barycenter, Circle, Perimeter
+from ..core.batch_scenario import BatchScenario, Layout, batch_norm
+from ..core.batch_sim import BatchSnapshot
 from ..core.config import GroundConfig
 from ..core.geometry import norm, obstacle_violation, roll_rows, sample_positions
 from ..core.scenario import Scenario
 from ..core.supervisor import ObstacleLevels
 
-__all__ = ["EscortConfig", "EscortScenario", "escort_radius"]
+__all__ = ["EscortConfig", "EscortScenario", "EscortBatch", "escort_radius"]
 
 
 def escort_radius(window: float, n: int) -> float:
@@ -214,3 +216,227 @@ class EscortScenario(Scenario):
 
     def draw_extras(self):
         return {"target": self.circle.center, "circle": (self.circle.center, None)}
+
+
+class EscortBatch(BatchScenario):
+    """Mission 4 hooks on a batch of B environments (see the module docstring).
+
+    Each environment runs the schedule of :class:`EscortScenario` on its own clock: the event
+    flags ``done`` (B, E) (loss, return, then one per push) are cleared by :meth:`reset`. The
+    circle and perimeter references follow the robots in the arena of each env (``n_active``),
+    the tasks hold each env's ball (the target) as their centre.
+    """
+
+    name = EscortScenario.name
+    config_cls = EscortConfig
+    variant_defaults = EscortScenario.variant_defaults
+    n_features = 6
+    has_target = True
+    reward_weights = EscortScenario.reward_weights
+    error_scales = EscortScenario.error_scales
+
+    #: columns of ``done``: the loss, the return, then push k at column 2 + k
+    LOSS, RETURN = 0, 1
+
+    def __init__(self, cfg, n_envs=1):
+        super().__init__(cfg, n_envs)
+        if not 0 <= cfg.lost_robot < cfg.n_robots:
+            raise ValueError(f"lost_robot: expected an index in [0, {cfg.n_robots}), "
+                             f"got {cfg.lost_robot}")
+        self.levels = ObstacleLevels(cfg)  # the target (the ball) and the other robots
+        self.barycenter = Barycenter(gain=cfg.gain_barycenter)
+        self.circle = Circle(cfg.target_start, gain=cfg.gain_circle)
+        self.perimeter = Perimeter(cfg.target_start, gain=cfg.gain_perimeter)
+        self.done = np.zeros((self.n_envs, 2 + len(cfg.pushes)), dtype=bool)
+        n, window = cfg.n_robots, cfg.window
+        # references by robots in the arena k = 0..n, the floats of EscortScenario._sigma_d
+        self._radius = np.array([escort_radius(window, max(k, 2)) for k in range(n + 1)])
+        self._sigma_c = np.array([Circle.sigma_d_for_radius(r, 1)[0] for r in self._radius])
+        self._sigma_p = np.array([Perimeter.sigma_d_for_window(window, k)[0] for k in range(n + 1)])
+        self._return_offset = cfg.return_distance * np.array([np.cos(0.3), np.sin(0.3)])
+        self._ball_seen = None  # the target positions (B, 2) the tasks hold
+        self._count_seen = None  # and the robots in the arena of that snapshot (B,)
+
+    # world --------------------------------------------------------------------------------
+    def layout(self):
+        """The arena and the ball (the target, a tennis ball of radius 0.033 m)."""
+        return Layout(self.arena(), ball=0.033)
+
+    def initial_state(self, rng):
+        """One env's start: the draws of :meth:`EscortScenario.build`, in its order.
+
+        The ball starts at ``target_start``.
+        """
+        cfg = self.cfg
+        p = sample_positions(rng, cfg.n_robots, cfg.start_box, 0.25, avoid=[cfg.target_start],
+                             avoid_dist=0.3)
+        return p, rng.uniform(-np.pi, np.pi, cfg.n_robots), np.asarray(cfg.target_start, float)
+
+    def reset(self, envs):
+        """Clear the event flags of the environments ``envs`` (B,) bool."""
+        self.done[envs] = False
+
+    def events(self, sim, envs):
+        """The schedule of :meth:`EscortScenario.events` in the environments ``envs``.
+
+        Each env runs it by its own clock: loss, return at ``return_distance`` from that env's
+        ball, pushes; then a new snapshot of the envs whose robots changed.
+        """
+        cfg, t, done = self.cfg, sim.time, self.done
+        envs = np.asarray(envs, dtype=bool)
+        changed = np.zeros(self.n_envs, dtype=bool)
+        if cfg.loss_time is not None:
+            due = envs & (t >= cfg.loss_time) & ~done[:, self.LOSS]
+            for b in np.flatnonzero(due):
+                sim.remove_robot(b, cfg.lost_robot)
+            done[due, self.LOSS] = True
+            changed |= due
+        if cfg.return_time is not None:
+            due = envs & (t >= cfg.return_time) & ~done[:, self.RETURN]
+            if due.any():
+                c = sim.ball_position
+                for b in np.flatnonzero(due):
+                    sim.restore_robot(b, cfg.lost_robot, c[b] + self._return_offset, np.pi + 0.3)
+            done[due, self.RETURN] = True
+            changed |= due
+        for k, (tp, vel) in enumerate(cfg.pushes):
+            due = envs & (t >= tp) & ~done[:, 2 + k]
+            for b in np.flatnonzero(due):
+                sim.push_ball(b, vel)
+            done[due, 2 + k] = True
+        if changed.any():
+            self._refresh(sim, changed)
+
+    @staticmethod
+    def _refresh(sim, changed):
+        """``sim.refresh(changed)`` for the envs whose robots changed (lost or returned).
+
+        As the single env's ``sim.refresh()`` after a loss or a return, it draws new
+        measurement noise in those envs. ``BatchSim.refresh(envs)`` gives the other envs a
+        noise-free measured snapshot (and the ball velocity after a push of this step, which the
+        single env sees only at its next step), so their previous snapshots are put back.
+        """
+        old, old_true = sim.snap, sim.true_snap
+        sim.refresh(changed)
+        if changed.all():
+            return
+        keep = ~changed
+        new, new_true = sim.snap, sim.true_snap
+        bv = new_true.ball_velocity.copy()
+        bv[keep] = old_true.ball_velocity[keep]
+        true = BatchSnapshot(new_true.time, new_true.positions, new_true.headings,
+                             new_true.velocities, new_true.alive, new_true.ball, bv)
+        if new is new_true:
+            sim.snap = sim.true_snap = true
+            return
+        mp, mth = new.positions.copy(), new.headings.copy()
+        mp[keep], mth[keep] = old.positions[keep], old.headings[keep]
+        sim.true_snap = true
+        sim.snap = BatchSnapshot(new.time, mp, mth, new.velocities, new.alive, new.ball, bv)
+
+    # tasks --------------------------------------------------------------------------------
+    def radius(self, n_active) -> np.ndarray:
+        """Desired circle radius (B,) m for ``n_active`` (B,) robots in the arena (4.22)."""
+        return self._radius[n_active]
+
+    def _update(self, snap):
+        c = snap.ball
+        if c is not self._ball_seen:
+            self.circle.center = c
+            self.perimeter.target = c
+            self.levels.track(c, snap.ball_velocity)
+            self._ball_seen = c
+            self._count_seen = np.count_nonzero(snap.alive, axis=1)
+        return c
+
+    def stack(self, snap):
+        """The NSB stack of :meth:`EscortScenario.stack` on the batch.
+
+        Obstacle levels, barycenter at the target (its velocity fed forward), circle and
+        perimeter around it, with each env's references for its robots in the arena.
+        """
+        c = self._update(snap)
+        k = np.count_nonzero(snap.alive, axis=1)
+        n = snap.alive.shape[1]
+        circle = np.repeat(self._sigma_c[k][:, None], n, axis=1)  # (B, n) row slots
+        perimeter = self._sigma_p[k][:, None]  # (B, 1)
+        return self.levels.rows() + [(self.barycenter, c, snap.ball_velocity),
+                                     (self.circle, circle), (self.perimeter, perimeter)]
+
+    def target(self, snap):
+        """The escorted target: each env's ball (B, 2) m."""
+        return snap.ball
+
+    # errors and features ------------------------------------------------------------------
+    def _e(self, snap):
+        return self.per_snapshot(snap, self._errors_of)
+
+    def _errors_of(self, snap):
+        c = self._update(snap)
+        p, a = snap.positions, snap.alive
+        k = np.count_nonzero(a, axis=1)
+        d = p - c[:, None, :]
+        ec = self._radius[k][:, None] - np.hypot(d[..., 0], d[..., 1])  # (B, n), dead rows unused
+        ep = self._sigma_p[k] - self.perimeter.value(p, alive=a)[:, 0]
+        return c - self.barycenter.value(p, alive=a), ec, ep
+
+    def _sides(self, snap):
+        """:func:`_polygon` of each env around its target (once per snapshot)."""
+        return self.per_snapshot(snap, self._sides_of)
+
+    def _sides_of(self, snap):
+        """The batched :func:`_polygon`: robots by angle around each env's target.
+
+        Returns the order (B, n) (the alive robots first), in that order each robot's side to
+        the previous one (B, n) m (0 past the alive ones), which entries are corners (B, n) and
+        the corner count (B, 1) (at least 1).
+        """
+        p, a, c = snap.positions, snap.alive, snap.ball
+        d = p - c[:, None, :]
+        ang = np.where(a, np.arctan2(d[..., 1], d[..., 0]), np.inf)
+        order = np.argsort(ang, axis=1, kind="stable")
+        q = np.take_along_axis(p, order[..., None], axis=1)
+        k = np.maximum(np.count_nonzero(a, axis=1), 1)[:, None]
+        j = np.arange(p.shape[1])
+        prev = np.take_along_axis(q, ((j - 1) % k)[..., None], axis=1)
+        side = np.hypot(q[..., 0] - prev[..., 0], q[..., 1] - prev[..., 1])
+        corner = j < np.count_nonzero(a, axis=1)[:, None]
+        return order, np.where(corner, side, 0.0), corner, k
+
+    def errors(self, snap):
+        """The errors of :meth:`EscortScenario.errors`, (B,) each, over the alive robots."""
+        eb, ec, ep = self._e(snap)
+        _, side, corner, _ = self._sides(snap)
+        a, sides = snap.alive, np.abs(side - self.cfg.window)
+        return {"obstacle": self.obstacle_violation(snap), "barycenter": batch_norm(eb),
+                "circle": np.where(a, np.abs(ec), 0.0).max(axis=1),
+                "perimeter": np.abs(ep), "sides": np.where(corner, sides, 0.0).max(axis=1)}
+
+    def agent_features(self, snap):
+        """(B, n, 6): barycenter error, own circle error, perimeter error, own two sides - l."""
+        eb, ec, ep = self._e(snap)
+        order, prev, _, k = self._sides(snap)
+        B, n = snap.alive.shape
+        window = self.cfg.window
+        j = np.arange(n)
+        nxt = np.take_along_axis(prev, (j + 1) % k, axis=1)
+        out = np.empty((B, n, 6))
+        out[..., 0:2] = eb[:, None, :]
+        out[..., 2] = ec
+        out[..., 3] = ep[:, None]
+        np.put_along_axis(out[..., 4], order, prev - window, axis=1)
+        np.put_along_axis(out[..., 5], order, nxt - window, axis=1)
+        # one (B, n, 6) block: pack_features would read a (B, 2) block as per agent if n == 2
+        return self.pack_features(snap, out)
+
+    def success(self, m):
+        """Every robot within ``success_radius`` of the radius, every side ``success_side``."""
+        return (m.errors["circle"] < self.cfg.success_radius) & \
+            (m.errors["sides"] < self.cfg.success_side)
+
+    def draw_extras(self, b):
+        """Env ``b``'s target and circle (radius for its robots in the arena)."""
+        if self._ball_seen is None:
+            return {}
+        c = self._ball_seen[b]
+        return {"target": c, "circle": (c, float(self._radius[self._count_seen[b]]))}
