@@ -457,7 +457,7 @@ def test_saturate_errors(kwargs, match):
         saturate(np.ones((2, 2)), **kwargs)
 
 
-@pytest.mark.parametrize("bad", [np.ones(4), np.ones((2, 3)), np.ones((2, 2, 2))])
+@pytest.mark.parametrize("bad", [np.ones(4), np.ones((2, 3)), np.ones((2, 2, 3)), np.ones((2, 2, 2, 2))])
 def test_saturate_bad_shape(bad):
     with pytest.raises(InvalidInput, match="v:"):
         saturate(bad, 1.0)

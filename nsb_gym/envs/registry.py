@@ -20,7 +20,7 @@ MISSIONS = {
 GYM_IDS = {v: k for k, v in MISSIONS.items()}
 #: missions whose module has the native batched ``VectorEnv`` (``gym.make_vec``'s
 #: ``vector_entry_point``); the others vectorize through Gymnasium's sync vector env
-BATCHED = ("barycenter_variance", "rigid_formation", "circular_formation")
+BATCHED = ("barycenter_variance", "rigid_formation", "circular_formation", "escort")
 
 
 def load(name: str):
