@@ -2,7 +2,8 @@
 
 An embodiment owns how an action becomes motion: the command it latches when a command packet
 reaches the robot, the body velocities of every physics sub-step that follow from it, its
-saturations and its own-state observation block. The loop (:mod:`nsb_gym.envs.core.batch_sim`)
+saturations, its own-state observation block (:meth:`Embodiment.observe_self`) and its render
+glyph. The loop (:mod:`nsb_gym.envs.core.batch_sim`)
 does not know which one it drives: it hands the embodiment the batch's planar references and the
 command schedule, and writes the velocities the embodiment returns into the physics world
 (velocity-imposing bodies: Pymunk resolves the contacts, it does not integrate the robot's own
@@ -74,6 +75,20 @@ class Embodiment(ABC):
         others the current ones. ``heading`` (B, n) is the true heading at the first sub-step.
 
         Returns (velocities (k, B, n, 2) m/s, angular rates (k, B, n) rad/s)."""
+
+    #: entries of the own-state observation block (:meth:`observe_self`)
+    own_size = 6
+
+    def observe_self(self, snap) -> np.ndarray:
+        """The own-state observation block (B, n, own_size) of the measured snapshot: position
+        x, y (m), cos and sin of the heading, velocity (m/s) (observation entries 0-5)."""
+        B, n = snap.alive.shape
+        out = np.empty((B, n, 6))
+        out[..., 0:2] = snap.positions
+        out[..., 2] = np.cos(snap.headings)
+        out[..., 3] = np.sin(snap.headings)
+        out[..., 4:6] = snap.velocities
+        return out
 
     @staticmethod
     def _split(k, first, old, cur):

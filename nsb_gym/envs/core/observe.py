@@ -176,12 +176,10 @@ def build_observations_batch(sim, features: np.ndarray, expert: np.ndarray | Non
     out = np.zeros((B, n, obs_size(cfg, n_feat)))
     alive = snap.alive
     p = snap.positions
-    out[..., 0:2] = p
-    out[..., 2] = np.cos(snap.headings)
-    out[..., 3] = np.sin(snap.headings)
-    out[..., 4:6] = snap.velocities
-    out[..., 6] = 1.0
-    c = 7
+    own = sim.embodiment.own_size
+    out[..., 0:own] = sim.embodiment.observe_self(snap)
+    out[..., own] = 1.0
+    c = own + 1
     out[..., c:c + n_feat] = features
     c += n_feat
     K, M = cfg.n_neighbours, cfg.n_obstacles
