@@ -19,6 +19,9 @@ The wrappers report in ``info``: ``expert_action``, ``residual`` (the policy's r
 in action units per task unit, 0 with an exact projection), ``projection_broken`` (violation above
 1e-9 while projecting) and ``saturated``. With ``expert_in_obs=True`` the expert action is appended
 to the observation (the agent's own 2 entries in the parallel version).
+
+:class:`ResidualNSBVector` is :class:`ResidualNSB` for the B envs of a native batched env at once
+(:class:`ResidualBatchCore`, the batched projector of :mod:`nsb_gym.controllers.projection`).
 """
 
 from __future__ import annotations
@@ -26,16 +29,38 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorWrapper
+from gymnasium.vector.utils import batch_space
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 from ..controllers import METHODS, saturate
-from ..controllers.projection import projector_from_parts, task_part_of_state
+from ..controllers.projection import (
+    batch_projector_from_parts,
+    batch_task_part,
+    projector_from_parts,
+    task_part_of_state,
+)
 
-__all__ = ["ResidualNSB", "ResidualNSBParallel", "ResidualCore", "PROJECTIONS", "SATURATIONS"]
+__all__ = ["ResidualNSB", "ResidualNSBParallel", "ResidualNSBVector", "ResidualCore",
+           "ResidualBatchCore", "PROJECTIONS", "SATURATIONS"]
 
 PROJECTIONS = ("null", "none")
 SATURATIONS = ("robot", "uniform")
 _BROKEN_TOL = 1e-9
+
+
+def _check_options(scale, project, levels, saturation, expert_method) -> None:
+    """Validate the residual options shared by every wrapper (``ValueError`` on a bad one)."""
+    if not (isinstance(scale, (int, float, np.floating)) and np.isfinite(scale) and scale > 0):
+        raise ValueError(f"scale: expected a finite float > 0, got {scale!r}")
+    if project not in PROJECTIONS:
+        raise ValueError(f"project: expected one of {PROJECTIONS}, got {project!r}")
+    if levels is not None and not (isinstance(levels, (int, np.integer)) and levels >= 0):
+        raise ValueError(f"levels: expected None or an integer >= 0, got {levels!r}")
+    if saturation not in SATURATIONS:
+        raise ValueError(f"saturation: expected one of {SATURATIONS}, got {saturation!r}")
+    if expert_method not in METHODS:
+        raise ValueError(f"expert_method: expected one of {METHODS}, got {expert_method!r}")
 
 
 def _uniform_factor(e: np.ndarray, d: np.ndarray) -> float:
@@ -67,16 +92,7 @@ class ResidualCore:
                  expert_method="nsb"):
         if not hasattr(mission, "sim") or not hasattr(mission, "scenario"):
             raise TypeError(f"expected an nsb_gym mission environment, got {type(mission).__name__}")
-        if not (isinstance(scale, (int, float, np.floating)) and np.isfinite(scale) and scale > 0):
-            raise ValueError(f"scale: expected a finite float > 0, got {scale!r}")
-        if project not in PROJECTIONS:
-            raise ValueError(f"project: expected one of {PROJECTIONS}, got {project!r}")
-        if levels is not None and not (isinstance(levels, (int, np.integer)) and levels >= 0):
-            raise ValueError(f"levels: expected None or an integer >= 0, got {levels!r}")
-        if saturation not in SATURATIONS:
-            raise ValueError(f"saturation: expected one of {SATURATIONS}, got {saturation!r}")
-        if expert_method not in METHODS:
-            raise ValueError(f"expert_method: expected one of {METHODS}, got {expert_method!r}")
+        _check_options(scale, project, levels, saturation, expert_method)
         self.mission = mission
         self.scale = float(scale)
         self.project = project
@@ -308,3 +324,301 @@ class ResidualNSBParallel(BaseParallelWrapper):
                           residual=rep["residual"][i].copy(),
                           applied_action=rep["applied_action"][i].copy(), **team)
         return self._obs(obs), rewards, terms, truncs, out
+
+
+# ------------------------------------------------------------------------------------------------
+# batches: the native batched env (NSBVectorEnv)
+# ------------------------------------------------------------------------------------------------
+def _uniform_factor_b(e: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """:func:`_uniform_factor` of every env, e and d (B, n, 2): (B,)."""
+    a = np.einsum("bij,bij->bi", d, d)
+    b = np.einsum("bij,bij->bi", e, d)
+    c = np.minimum(np.einsum("bij,bij->bi", e, e) - 1.0, 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        root = (-b + np.sqrt(np.maximum(b * b - a * c, 0.0))) / a
+    root = np.where(a > 0, root, np.inf)
+    return np.clip(root.min(axis=1, initial=np.inf), 0.0, 1.0)
+
+
+def _saturate_robots(s: np.ndarray) -> np.ndarray:
+    """Per-robot norm saturation at 1 of (B, n, 2) commands.
+
+    ``saturate(s[b], 1.0)`` of every env, the same arithmetic (rows within the disc are scaled
+    by exactly 1).
+    """
+    norm = np.sqrt(np.einsum("bij,bij->bi", s, s))
+    scale = np.minimum(1.0, np.divide(1.0, norm, out=np.ones_like(norm), where=norm > 1.0))
+    return s * scale[:, :, None]
+
+
+def _where_env(envs: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``v`` (B, ...) with the entries of the envs outside ``envs`` (B,) bool zeroed."""
+    if envs.all():
+        return v
+    return np.where(envs.reshape((-1,) + (1,) * (v.ndim - 1)), v, np.zeros_like(v))
+
+
+def _protected_mask(active: np.ndarray, levels) -> np.ndarray:
+    """Which tasks (columns of ``active`` (B, k), highest priority first) each env protects.
+
+    The ``levels`` highest-priority active ones, or with None every active task but the lowest.
+    """
+    cum = np.cumsum(active, axis=1)
+    if levels is None:
+        return active & (cum < cum[:, -1:])
+    return active & (cum <= levels)
+
+
+class ResidualBatchCore:
+    """:class:`ResidualCore` on B environments at once, over a native batched env.
+
+    The same arithmetic per env (the expert, ``N_A`` of the protected levels of each env, the
+    saturation), without a loop over the envs: the projector is
+    :class:`~nsb_gym.controllers.projection.BatchNullProjector`, whose env b equals the single
+    projector of env b's alive robots.
+
+    Args:
+        venv: the native batched env (:class:`~nsb_gym.envs.core.vector.NSBVectorEnv`, it has a
+            ``BatchSim`` ``sim`` and a ``scenario``).
+        scale, project, levels, saturation, expert_method: as :class:`ResidualCore`.
+    """
+
+    def __init__(self, venv, scale=0.3, project="null", levels=None, saturation="robot",
+                 expert_method="nsb"):
+        sim = getattr(venv, "sim", None)
+        if sim is None or not hasattr(venv, "scenario") or not hasattr(sim, "B"):
+            raise TypeError(f"expected a native nsb_gym batched env (NSBVectorEnv), got "
+                            f"{type(venv).__name__}")
+        _check_options(scale, project, levels, saturation, expert_method)
+        self.venv = venv
+        self.scale = float(scale)
+        self.project = project
+        self.levels = levels
+        self.saturation = saturation
+        self.expert_method = expert_method
+        self._cache_snap = None
+        self._cache_expert = None
+
+    @property
+    def sim(self):
+        """The native env's BatchSim."""
+        return self.venv.sim
+
+    @property
+    def n_robots(self) -> int:
+        """Robot slots per env."""
+        return self.sim.n
+
+    @property
+    def num_envs(self) -> int:
+        """B, the envs of the batch."""
+        return self.sim.B
+
+    def expert(self) -> np.ndarray:
+        """Expert actions (B, n_robots, 2) at the current measured state (cached per state)."""
+        sim = self.sim
+        if self._cache_snap is not sim.snap:
+            self._cache_expert = sim.expert_actions(self.expert_method)
+            self._cache_snap = sim.snap
+        return self._cache_expert
+
+    def protected(self):
+        """(tasks, parts, mask) at the current measured state, or None.
+
+        The stack's tasks, their batched rows (:class:`~nsb_gym.controllers.projection.BatchPart`)
+        and which of them each env protects, (B, k) bool; None when nothing is projected
+        (``project="none"`` or ``levels=0``).
+        """
+        if self.project == "none" or self.levels == 0:
+            return None
+        sim = self.sim
+        snap = sim.snap
+        cached = sim.expert_states  # tasks the expert prepared, if at this snap
+        states = cached[1] if cached is not None and cached[0] is snap else {}
+        tasks = [entry[0] for entry in self.venv.scenario.stack(snap)]
+        p, alive = snap.positions, snap.alive
+        count = alive.sum(axis=1)
+        parts = [batch_task_part(t, p, alive, states.get(id(t)), count) for t in tasks]
+        active = np.stack([pt.active for pt in parts], axis=1)
+        return tasks, parts, _protected_mask(active, self.levels)
+
+    def protected_tasks(self) -> list:
+        """Per env, the task objects its projected residual leaves unchanged (a list of B)."""
+        prot = self.protected()
+        if prot is None:
+            return [[] for _ in range(self.num_envs)]
+        tasks, _, mask = prot
+        return [[t for t, on in zip(tasks, row, strict=True) if on] for row in mask]
+
+    def projector(self):
+        """The projector of the protected levels at the current measured state, or None.
+
+        A :class:`~nsb_gym.controllers.projection.BatchNullProjector`; None when nothing is
+        projected in any env.
+        """
+        prot = self.protected()
+        if prot is None or not prot[2].any():
+            return None
+        _, parts, mask = prot
+        return batch_projector_from_parts(self.sim.snap.alive, parts, mask)
+
+    def command(self, residual):
+        """Applied commands (B, n_robots, 2) for residuals (B, n_robots, 2) in [-1, 1].
+
+        Also returns a report of (B, ...) arrays, the keys of :meth:`ResidualCore.command`.
+        """
+        sim = self.sim
+        B, n = self.num_envs, self.n_robots
+        residual = np.asarray(residual, dtype=np.float64)
+        if residual.shape != (B, n, 2):
+            raise ValueError(f"residual: expected shape ({B}, {n}, 2), got {residual.shape}")
+        if not np.isfinite(residual).all():
+            raise ValueError("residual: contains NaN or inf")
+        e = self.expert()
+        alive = sim.alive
+        d = np.where(alive[..., None], self.scale * np.clip(residual, -1.0, 1.0), 0.0)
+        proj = self.projector()
+        if proj is not None:
+            d = proj.project(d)
+        s = e + d
+        saturated = np.any(np.einsum("bij,bij->bi", s, s) > 1.0 + 1e-12, axis=1)
+        if self.saturation == "uniform" and saturated.any():
+            beta = _uniform_factor_b(e, d)
+            s = np.where(saturated[:, None, None], e + beta[:, None, None] * d, s)
+        u = _saturate_robots(s)
+        if proj is not None:
+            violation = proj.violation(u - e)
+            broken = proj.on & (violation > _BROKEN_TOL)
+        else:
+            violation, broken = np.zeros(B), np.zeros(B, dtype=bool)
+        report = {"expert_action": e.reshape(B, -1).copy(),
+                  "residual": residual.reshape(B, -1).copy(),
+                  "applied_action": u.reshape(B, -1).copy(), "null_violation": violation,
+                  "projection_broken": broken, "saturated": saturated}
+        return u, report
+
+
+class ResidualNSBVector(VectorWrapper):
+    """Residual NSB wrapper of a native batched env: :class:`ResidualNSB` per env, B at once.
+
+    The env is ``<mission>_v0.VectorEnv(num_envs=B)`` or ``gym.make_vec("nsb_gym/...",
+    num_envs=B)``.
+
+    The policy's action, (B, 2 n) in [-1, 1] (``single_action_space`` ``Box(-1, 1, (2 n,))``), is
+    the residual of each env; the command handed to the inner env is
+    ``sat(u_nsb + N_A (scale * residual))`` env by env (module docstring), computed for the whole
+    batch in NumPy (:class:`ResidualBatchCore`). With ``expert_in_obs=True`` (default) each env's
+    observation gains its expert action, 2 n entries in [-1, 1], at its end.
+
+    ``info`` gains the single wrapper's entries as arrays, with Gymnasium's ``_key`` masks:
+    ``expert_action``, ``residual``, ``applied_action`` (B, 2 n), ``null_violation`` (B,) float,
+    ``projection_broken``, ``saturated`` (B,) bool and ``n_projection_broken`` (B,) int (per
+    episode). Autoreset follows the inner env, as a Gymnasium ``SyncVectorEnv`` of
+    :class:`ResidualNSB` envs reports it: with ``NEXT_STEP`` the step after an episode ends
+    resets that env and ignores its action, so its entries are masked out (zeros) and its count
+    starts again; with ``SAME_STEP`` an env whose episode ends in this step returns its new
+    episode's first observation (with the expert action there) and info (its entries masked
+    out), while ``info["final_obs"]`` holds the last observation with the expert action at the
+    final state and ``info["final_info"]`` the step's entries. Lost robots: their residual is
+    ignored and their entries of every array are 0.
+
+    Args:
+        env: a Gymnasium vector env whose ``unwrapped`` is a native nsb_gym batched env.
+        scale, project, levels, saturation, expert_method: see :class:`ResidualCore`.
+        expert_in_obs: append the expert action to the observation.
+    """
+
+    def __init__(self, env, scale=0.3, project="null", levels=None, saturation="robot",
+                 expert_in_obs=True, expert_method="nsb"):
+        super().__init__(env)
+        self.core = ResidualBatchCore(env.unwrapped, **_core_kwargs(scale, project, levels,
+                                                                     saturation, expert_method))
+        self.expert_in_obs = bool(expert_in_obs)
+        B, n = self.core.num_envs, self.core.n_robots
+        self.single_action_space = spaces.Box(-1.0, 1.0, (2 * n,), np.float32)
+        self.action_space = batch_space(self.single_action_space, B)
+        if self.expert_in_obs:
+            self.single_observation_space = _with_expert(env.single_observation_space, 2 * n)
+            self.observation_space = batch_space(self.single_observation_space, B)
+        mode = getattr(env.unwrapped, "autoreset_mode", None) or \
+            env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP)
+        self.autoreset_mode = mode
+        self.n_broken = np.zeros(B, dtype=np.int64)  # per episode, as ResidualNSB's counter
+        self._resetting = np.zeros(B, dtype=bool)  # NEXT_STEP: envs the next step resets
+        self._report = None
+
+    def _obs(self, obs, expert=None):
+        if not self.expert_in_obs:
+            return obs
+        e = self.core.expert() if expert is None else expert
+        return np.concatenate([obs, e.reshape(e.shape[0], -1).astype(np.float32)], axis=1)
+
+    def reset(self, *, seed=None, options=None):
+        """Reset every env; observations gain the expert action if ``expert_in_obs``."""
+        obs, info = self.env.reset(seed=seed, options=options)
+        self.n_broken[:] = 0
+        self._resetting[:] = False
+        return self._obs(obs), info
+
+    def actions(self, actions) -> np.ndarray:
+        """The commands (B, 2 n) float32 handed to the inner env for the residuals ``actions``."""
+        B, n = self.core.num_envs, self.core.n_robots
+        a = np.asarray(actions, dtype=np.float64)
+        if a.shape != (B, 2 * n):
+            raise ValueError(f"actions: expected shape ({B}, {2 * n}), got {a.shape}")
+        u, self._report = self.core.command(a.reshape(B, n, 2))
+        return u.reshape(B, -1).astype(np.float32)
+
+    def _inner_step(self, u):
+        """Step the inner env; with SAME_STEP also return the expert at the final states.
+
+        The expert of every env is read when the inner env resets the envs that ended, before
+        their new episodes start (the native env keeps no final snapshot).
+        """
+        if self.autoreset_mode != AutoresetMode.SAME_STEP:
+            return self.env.step(u), None
+        sim, seen = self.core.sim, {}
+        had, inner = "reset" in vars(sim), sim.reset
+
+        def reset(*args, **kwargs):
+            seen.setdefault("expert", self.core.expert().copy())
+            return inner(*args, **kwargs)
+
+        sim.reset = reset
+        try:
+            out = self.env.step(u)
+        finally:
+            if had:
+                sim.reset = inner
+            else:
+                del sim.reset
+        return out, seen.get("expert")
+
+    def step(self, actions):
+        """Step with expert + residual in every env; the report goes into ``info``."""
+        u = self.actions(actions)
+        rep = self._report
+        (obs, rew, term, trunc, info), final_expert = self._inner_step(u)
+        stepped = ~self._resetting
+        self.n_broken = np.where(stepped, self.n_broken + rep["projection_broken"], 0)
+        entries = dict(rep, n_projection_broken=self.n_broken.copy())
+        done = np.asarray(term, dtype=bool) | np.asarray(trunc, dtype=bool)
+        same = self.autoreset_mode == AutoresetMode.SAME_STEP
+        # the envs whose info is this step's: with SAME_STEP those that ended carry their new
+        # episode's first info, this step's is in final_info (as Gymnasium's vector envs)
+        now = stepped & ~done if same else stepped
+        info = dict(info)
+        for k, v in entries.items():
+            info[k], info["_" + k] = _where_env(now, v), now.copy()
+        if same and done.any():
+            if "final_obs" in info:
+                info["final_obs"] = self._obs(info["final_obs"], final_expert)
+            if "final_info" in info:
+                fin = dict(info["final_info"])
+                for k, v in entries.items():
+                    fin[k], fin["_" + k] = _where_env(done, v), done.copy()
+                info["final_info"] = fin
+            self.n_broken[done] = 0
+        if not same:
+            self._resetting = done & stepped
+        return self._obs(obs), rew, term, trunc, info

@@ -169,13 +169,26 @@ class BatchedVecEnv(VecEnv):
     info holds ``terminal_observation`` and ``TimeLimit.truncated``. ``seed(s)`` seeds env b with
     ``s + b`` at the next reset, as the native env does.
 
+    Residual RL: ``venv`` may be a :class:`~nsb_gym.wrappers.residual.ResidualNSBVector` over the
+    native env (or ``residual=dict(scale=..., project=...)`` wraps it here). The actions are then
+    the residuals; with the wrapper's ``expert_in_obs`` the centralized observation ends with the
+    env's expert action (2 n) and a shared entry's with its robot's own (2), as
+    :class:`~nsb_gym.wrappers.residual.ResidualNSBParallel`; each entry's info gains the
+    wrapper's entries (``expert_action``, ``residual``, ``applied_action``: the env's (2 n,) or
+    the robot's (2,); ``null_violation``, ``projection_broken``, ``saturated``,
+    ``n_projection_broken``: the env's).
+
     Args:
-        venv: an NSBVectorEnv built with ``autoreset_mode=AutoresetMode.SAME_STEP`` (or the
-            Gymnasium id of a batched mission, built here with ``num_envs`` and ``**kwargs``).
+        venv: an NSBVectorEnv built with ``autoreset_mode=AutoresetMode.SAME_STEP``, a Gymnasium
+            vector wrapper of one (e.g. ResidualNSBVector; ``venv.unwrapped`` is the native env),
+            or the Gymnasium id of a batched mission, built here with ``num_envs`` and
+            ``**kwargs``.
         policy: "centralized" or "shared".
+        residual: None, or the keyword arguments of ResidualNSBVector to wrap ``venv`` with.
     """
 
-    def __init__(self, venv, policy: str = "centralized", num_envs: int | None = None, **kwargs):
+    def __init__(self, venv, policy: str = "centralized", num_envs: int | None = None,
+                 residual: dict | None = None, **kwargs):
         from gymnasium import spaces
         from gymnasium.vector import AutoresetMode
 
@@ -186,18 +199,41 @@ class BatchedVecEnv(VecEnv):
                                 autoreset_mode=AutoresetMode.SAME_STEP, **kwargs).unwrapped
         elif num_envs is not None or kwargs:
             raise ValueError("num_envs and kwargs are only used with a Gymnasium id")
-        if getattr(venv, "autoreset_mode", None) != AutoresetMode.SAME_STEP:
+        native = getattr(venv, "unwrapped", venv)
+        if getattr(native, "autoreset_mode", None) != AutoresetMode.SAME_STEP:
             raise ValueError("venv: expected a native nsb_gym batched env built with "
                              "autoreset_mode=AutoresetMode.SAME_STEP")
         if policy not in ("centralized", "shared"):
             raise ValueError(f"policy: expected 'centralized' or 'shared', got {policy!r}")
-        self.venv, self.policy = venv, policy
-        self.B, self.n = venv.num_envs, venv.n_robots
+        if residual is not None:
+            if not isinstance(residual, dict):
+                raise ValueError(f"residual: expected None or a dict of ResidualNSBVector "
+                                 f"kwargs, got {type(residual).__name__}")
+            from .residual import ResidualNSBVector
+
+            venv = ResidualNSBVector(venv, **residual)
+        self.venv, self.native, self.policy = venv, native, policy
+        self.B, self.n = native.num_envs, native.n_robots
+        self.residual = _residual_of(venv)
+        # the residual wrapper appends the expert action (2 n) to every observation
+        self._expert_cols = self.residual is not None and self.residual.expert_in_obs
         if policy == "centralized":
             obs_space, act_space, entries = venv.single_observation_space, \
                 venv.single_action_space, self.B
         else:
-            obs_space = spaces.Box(-np.inf, np.inf, (venv.obs_dim,), np.float32)
+            dim = native.obs_dim
+            got = venv.single_observation_space.shape[0]
+            if got != self.n * (dim + 2 * self._expert_cols):
+                raise ValueError(f"venv: the shared-policy form needs the native observation "
+                                 f"(n * obs_dim = {self.n * dim}), with the residual wrapper's "
+                                 f"expert action if any; got {got} entries per env")
+            if self._expert_cols:
+                obs_space = spaces.Box(np.concatenate([np.full(dim, -np.inf, np.float32),
+                                                       -np.ones(2, np.float32)]),
+                                       np.concatenate([np.full(dim, np.inf, np.float32),
+                                                       np.ones(2, np.float32)]), dtype=np.float32)
+            else:
+                obs_space = spaces.Box(-np.inf, np.inf, (dim,), np.float32)
             act_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
             entries = self.B * self.n
         self.render_mode = venv.render_mode
@@ -205,7 +241,15 @@ class BatchedVecEnv(VecEnv):
         self._actions = None
 
     def _entries(self, obs):
-        return obs if self.policy == "centralized" else obs.reshape(self.B * self.n, -1)
+        if self.policy == "centralized":
+            return obs
+        if not self._expert_cols:
+            return obs.reshape(self.B * self.n, -1)
+        B, n = self.B, self.n
+        k = n * self.native.obs_dim
+        own = obs[:, :k].reshape(B, n, -1)
+        expert = obs[:, k:].reshape(B, n, 2)
+        return np.concatenate([own, expert], axis=2).reshape(B * n, -1)
 
     def _per_entry(self, x):
         """(B,) per-env values as one value per entry."""
@@ -219,10 +263,26 @@ class BatchedVecEnv(VecEnv):
                                               "success", "sim_time", "n_active")}
         per_env = [dict({k: c[b] for k, c in cols.items()},
                         task_errors={k: e[b] for k, e in errs.items()}) for b in range(B)]
+        own = [k for k in _RESIDUAL_ROBOT_KEYS if k in info]
+        team = [k for k in _RESIDUAL_TEAM_KEYS if k in info]
+        if own or team:
+            has = {k: info.get("_" + k, np.ones(B, dtype=bool)) for k in own + team}
+            vals = {k: info[k].tolist() for k in team}
+            for b in range(B):
+                per_env[b].update({k: vals[k][b] for k in team if has[k][b]})
         if self.policy == "centralized":
+            for k in own:
+                for b in np.flatnonzero(has[k]):
+                    per_env[b][k] = info[k][b].copy()
             return per_env
-        alive = self.venv.alive.tolist()
-        return [dict(per_env[b], alive=alive[b][i]) for b in range(B) for i in range(n)]
+        alive = self.native.alive.tolist()
+        out = [dict(per_env[b], alive=alive[b][i]) for b in range(B) for i in range(n)]
+        for k in own:
+            rows = info[k].reshape(B, n, 2)
+            for b in np.flatnonzero(has[k]):
+                for i in range(n):
+                    out[b * n + i][k] = rows[b, i].copy()
+        return out
 
     def reset(self):
         """Reset every env (env b seeded ``s + b`` after :meth:`seed`)."""
@@ -265,27 +325,71 @@ class BatchedVecEnv(VecEnv):
         """Close the native env."""
         self.venv.close()
 
+    def _owner(self, name):
+        """The outermost env of the chain (wrappers, then the native env) that has ``name``.
+
+        The native env if none has it.
+        """
+        for e in _chain(self.venv):
+            if hasattr(e, name):
+                return e
+        return self.native
+
     def get_attr(self, attr_name, indices=None):
-        """Attribute of the native env, once per entry."""
-        return [getattr(self.venv, attr_name) for _ in self._get_indices(indices)]
+        """Attribute of the env, once per entry.
+
+        From the outermost wrapper that has it, else the native env.
+        """
+        owner = self._owner(attr_name)
+        return [getattr(owner, attr_name) for _ in self._get_indices(indices)]
 
     def set_attr(self, attr_name, value, indices=None):
-        """Set an attribute of the native env."""
-        setattr(self.venv, attr_name, deepcopy(value))
+        """Set an attribute of the env (the outermost wrapper that has it, else the native env)."""
+        setattr(self._owner(attr_name), attr_name, deepcopy(value))
 
     def env_method(self, method_name, *method_args, indices=None, **method_kwargs):
-        """Call a method of the native env, once per entry."""
-        return [getattr(self.venv, method_name)(*method_args, **method_kwargs)
+        """Call a method of the env, once per entry.
+
+        The outermost wrapper's that has it, else the native env's.
+        """
+        owner = self._owner(method_name)
+        return [getattr(owner, method_name)(*method_args, **method_kwargs)
                 for _ in self._get_indices(indices)]
 
     def env_is_wrapped(self, wrapper_class, indices=None):
-        """Native batched envs carry no Gymnasium wrappers: False per entry."""
-        return [False for _ in self._get_indices(indices)]
+        """Whether the batched env is wrapped by ``wrapper_class``, per entry.
+
+        A Gymnasium vector wrapper such as ResidualNSBVector; a bare native env: False.
+        """
+        found = any(isinstance(e, wrapper_class) for e in _chain(self.venv)[:-1])
+        return [found for _ in self._get_indices(indices)]
 
     def get_images(self):
         """One frame per env (``render()`` of each env of the batch)."""
         frames = []
         for b in range(self.B):
-            self.venv.render_env = b
-            frames.append(self.venv.render())
+            self.native.render_env = b
+            frames.append(self.native.render())
         return frames
+
+
+_RESIDUAL_ROBOT_KEYS = ("expert_action", "residual", "applied_action")
+_RESIDUAL_TEAM_KEYS = ("null_violation", "projection_broken", "saturated", "n_projection_broken")
+
+
+def _chain(venv) -> list:
+    """The vector wrappers from ``venv`` inwards, then the native env."""
+    out = [venv]
+    while hasattr(out[-1], "env") and out[-1] is not out[-1].unwrapped:
+        out.append(out[-1].env)
+    return out
+
+
+def _residual_of(venv):
+    """The ResidualNSBVector in ``venv``'s wrapper chain, or None."""
+    from .residual import ResidualNSBVector
+
+    for e in _chain(venv):
+        if isinstance(e, ResidualNSBVector):
+            return e
+    return None
