@@ -69,6 +69,8 @@ from .world import (
     OBSTACLE,
     ROBOT,
     WALL,
+    WALL_RADIUS,
+    wall_segments,
 )
 
 __all__ = ["BatchWorld", "CONTACT_KINDS"]
@@ -219,10 +221,7 @@ class BatchWorld:
     # ------------------------------------------------------------------ building
     def add_walls(self, arena):
         """Walls around the local rectangle ``arena = (xmin, ymin, xmax, ymax)`` m, in every env."""
-        x0, y0, x1, y1 = (float(v) for v in arena)
-        corners = [(x0, y0), (x1, y0), (x1, y1), (x0, y1)]
-        segs = [(corners[i], corners[(i + 1) % 4]) for i in range(4)]
-        self.add_segments(segs, radius=0.01, collision_type=WALL)
+        self.add_segments(wall_segments(arena), radius=WALL_RADIUS, collision_type=WALL)
 
     def add_points(self, points, radius):
         """Static round obstacles of ``radius`` m at local ``points`` (k, 2) m, in every env."""

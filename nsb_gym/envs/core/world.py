@@ -20,7 +20,7 @@ import numpy as np
 import pymunk
 import pymunk.batch as pb
 
-__all__ = ["World", "ROBOT", "OBSTACLE", "BALL", "WALL"]
+__all__ = ["World", "ROBOT", "OBSTACLE", "BALL", "WALL", "WALL_RADIUS", "wall_segments"]
 
 ROBOT, OBSTACLE, BALL, WALL = 1, 2, 3, 4
 _VEL_FIELDS = pb.BodyFields.VELOCITY | pb.BodyFields.ANGULAR_VELOCITY
@@ -36,6 +36,25 @@ _SV0 = _STATE_LAYOUT[pb.BodyFields.VELOCITY][0]
 _VEL_STRIDE = _VEL_LAYOUT.float_stride
 _V0 = _VEL_LAYOUT[pb.BodyFields.VELOCITY][0]
 _W0 = _VEL_LAYOUT[pb.BodyFields.ANGULAR_VELOCITY][0]
+
+
+#: radius (m) of the wall segments: thick, so that a velocity-imposed robot driven into a wall
+#: cannot pass through it (Chipmunk resolves a contact of an imposed-velocity body only through
+#: its position correction, with a steady penetration of about v dt / beta, beta = 0.061 at
+#: 0.01 s: 6.6 cm at 0.40 m/s, more than a thin wall's 1 cm plus the robot's 4 cm)
+WALL_RADIUS = 0.20
+_WALL_FACE = 0.01  # m, the walls' inner faces lie this far inside the arena rectangle
+
+
+def wall_segments(arena) -> list:
+    """The four wall segments (axes) of the rectangle ``arena = (xmin, ymin, xmax, ymax)`` m, of
+    radius :data:`WALL_RADIUS`: their inner faces lie 0.01 m inside the rectangle (the faces of
+    1 cm-radius segments on its sides), their bodies outside, overlapping at the corners."""
+    x0, y0, x1, y1 = map(float, arena)
+    c = _WALL_FACE - WALL_RADIUS  # the axes' offset inward (negative: outward)
+    e = WALL_RADIUS - _WALL_FACE  # how far the axes reach past the inner corners
+    return [((x0 - e, y0 + c), (x1 + e, y0 + c)), ((x1 - c, y0 - e), (x1 - c, y1 + e)),
+            ((x1 + e, y1 - c), (x0 - e, y1 - c)), ((x0 + c, y1 + e), (x0 + c, y0 - e))]
 
 
 class World:
@@ -108,11 +127,9 @@ class World:
             self.space.add(s)
 
     def add_walls(self, arena):
-        """Walls around the rectangle ``arena = (xmin, ymin, xmax, ymax)`` m."""
-        x0, y0, x1, y1 = map(float, arena)
-        corners = [(x0, y0), (x1, y0), (x1, y1), (x0, y1)]
-        segs = [(corners[i], corners[(i + 1) % 4]) for i in range(4)]
-        self.add_segments(segs, radius=0.01, collision_type=WALL)
+        """Walls around the rectangle ``arena = (xmin, ymin, xmax, ymax)`` m (see
+        :func:`wall_segments`)."""
+        self.add_segments(wall_segments(arena), radius=WALL_RADIUS, collision_type=WALL)
 
     def add_ball(self, position, radius=0.033, mass=0.057):
         """The dynamic ball (tennis ball: radius 0.033 m, 57 g)."""
