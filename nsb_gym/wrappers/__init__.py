@@ -5,9 +5,18 @@ batched env, centralized or one entry per robot) need the ``train`` extra (stabl
 and are imported on first use.
 """
 
-from .residual import PROJECTIONS, SATURATIONS, ResidualCore, ResidualNSB, ResidualNSBParallel
+from .residual import (
+    PROJECTIONS,
+    SATURATIONS,
+    ResidualBatchCore,
+    ResidualCore,
+    ResidualNSB,
+    ResidualNSBParallel,
+    ResidualNSBVector,
+)
 
-__all__ = ["ResidualNSB", "ResidualNSBParallel", "ResidualCore", "SharedPolicyVecEnv",
+__all__ = ["ResidualNSB", "ResidualNSBParallel", "ResidualNSBVector", "ResidualCore",
+           "ResidualBatchCore", "SharedPolicyVecEnv",
            "BatchedVecEnv", "PROJECTIONS", "SATURATIONS"]
 
 

@@ -543,6 +543,9 @@ class ResidualNSBVector(VectorWrapper):
         mode = getattr(env.unwrapped, "autoreset_mode", None) or \
             env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP)
         self.autoreset_mode = mode
+        self._final_expert = None
+        if mode == AutoresetMode.SAME_STEP:
+            env.unwrapped.autoreset_hooks.append(self._at_final_states)
         self.n_broken = np.zeros(B, dtype=np.int64)  # per episode, as ResidualNSB's counter
         self._resetting = np.zeros(B, dtype=bool)  # NEXT_STEP: envs the next step resets
         self._report = None
@@ -569,30 +572,16 @@ class ResidualNSBVector(VectorWrapper):
         u, self._report = self.core.command(a.reshape(B, n, 2))
         return u.reshape(B, -1).astype(np.float32)
 
+    def _at_final_states(self, done):
+        """Autoreset hook of the native env: the expert at the final states, before resetting."""
+        self._final_expert = self.core.expert().copy()
+
     def _inner_step(self, u):
-        """Step the inner env; with SAME_STEP also return the expert at the final states.
-
-        The expert of every env is read when the inner env resets the envs that ended, before
-        their new episodes start (the native env keeps no final snapshot).
-        """
-        if self.autoreset_mode != AutoresetMode.SAME_STEP:
-            return self.env.step(u), None
-        sim, seen = self.core.sim, {}
-        had, inner = "reset" in vars(sim), sim.reset
-
-        def reset(*args, **kwargs):
-            seen.setdefault("expert", self.core.expert().copy())
-            return inner(*args, **kwargs)
-
-        sim.reset = reset
-        try:
-            out = self.env.step(u)
-        finally:
-            if had:
-                sim.reset = inner
-            else:
-                del sim.reset
-        return out, seen.get("expert")
+        """Step the inner env; with SAME_STEP also return the expert at the final states (read
+        by :meth:`_at_final_states` when the native env resets the envs that ended)."""
+        self._final_expert = None
+        out = self.env.step(u)
+        return out, self._final_expert
 
     def step(self, actions):
         """Step with expert + residual in every env; the report goes into ``info``."""

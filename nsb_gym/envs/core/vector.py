@@ -85,6 +85,9 @@ class NSBVectorEnv(VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
         self._started = False
+        #: callables ``hook(done)`` run with SAME_STEP autoreset just before the envs ``done``
+        #: (B,) bool are reset, while their final state is still in ``sim`` (wrappers read it)
+        self.autoreset_hooks = []
 
     # ------------------------------------------------------------------ typed state
     @property
@@ -178,6 +181,8 @@ class NSBVectorEnv(VectorEnv):
         obs, info = self._obs(), self._info()
         if done.any():
             final_obs, final_info = obs, info
+            for hook in self.autoreset_hooks:
+                hook(done)
             self.sim.reset(envs=done)
             obs, info = self._obs(), self._info()
             info["final_obs"] = final_obs
