@@ -21,7 +21,7 @@ import gymnasium as gym
 
 from ..envs.registry import GYM_IDS, load
 
-__all__ = ["make_gym_env", "make_parallel_env", "make_vec_env", "load_spec", "label_of"]
+__all__ = ["make_gym_env", "make_parallel_env", "make_vec_env", "load_spec", "label_of", "VECS"]
 
 
 def _check_id(env_id: str) -> str:
@@ -54,19 +54,34 @@ def make_parallel_env(spec: dict, render_mode=None):
     return env
 
 
-def make_vec_env(spec: dict, n_envs: int, seed: int, vec: str = "dummy", monitor_path=None):
-    """SB3 VecEnv of ``n_envs`` copies (``vec`` "dummy" or "subproc"), with a VecMonitor.
+#: vectorizations of :func:`make_vec_env`
+VECS = ("batched", "dummy", "subproc")
 
-    Multi-agent specs give ``n_envs * n_robots`` entries (one per agent, shared policy).
+
+def make_vec_env(spec: dict, n_envs: int, seed: int, vec: str = "batched", monitor_path=None):
+    """SB3 VecEnv of ``n_envs`` environments, with a VecMonitor.
+
+    ``vec="batched"`` (default): one native batched env of ``n_envs`` environments
+    (:class:`~nsb_gym.wrappers.BatchedVecEnv`, residual-wrapped by
+    :class:`~nsb_gym.wrappers.ResidualNSBVector` if the spec says so), stepped in one call;
+    "dummy" / "subproc": SB3's DummyVecEnv / SubprocVecEnv of single envs. Multi-agent specs give
+    ``n_envs * n_robots`` entries (one per robot, shared policy). Env b is seeded ``seed + b``.
     """
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
 
-    from ..wrappers import SharedPolicyVecEnv
+    from ..wrappers import BatchedVecEnv, SharedPolicyVecEnv
 
-    if vec not in ("dummy", "subproc"):
-        raise ValueError(f"vec: expected 'dummy' or 'subproc', got {vec!r}")
+    if vec not in VECS:
+        raise ValueError(f"vec: expected one of {VECS}, got {vec!r}")
     if n_envs < 1:
         raise ValueError(f"n_envs: expected >= 1, got {n_envs}")
+    if vec == "batched":
+        _check_id(spec["env"])
+        venv = BatchedVecEnv(spec["env"], policy="shared" if spec.get("multiagent") else "centralized",
+                             num_envs=n_envs, residual=spec.get("residual"),
+                             **spec.get("env_kwargs", {}))
+        venv.seed(seed)
+        return VecMonitor(venv, filename=monitor_path)
     if spec.get("multiagent"):
         if vec != "dummy":
             raise ValueError("vec: the multi-agent adapter steps its copies in-process; use 'dummy'")

@@ -39,8 +39,9 @@ def build_parser(prog="ppo_residual.py") -> argparse.ArgumentParser:
     ap.add_argument("--env-kwargs", default="{}", help="JSON dict of extra mission kwargs")
     ap.add_argument("--timesteps", type=int, default=d["timesteps"])
     ap.add_argument("--n-envs", type=int, default=d["n_envs"])
-    ap.add_argument("--vec", choices=["dummy", "subproc"], default="dummy",
-                    help="vectorization (on 2 cores dummy is as fast and starts instantly)")
+    ap.add_argument("--vec", choices=["batched", "dummy", "subproc"], default="batched",
+                    help="vectorization: one native batched env of --n-envs environments "
+                         "(default), or SB3's DummyVecEnv / SubprocVecEnv of single envs")
     ap.add_argument("--seed", type=int, default=d["seed"])
     ap.add_argument("--out", default=None, help="run folder (default runs/<env>-<mode>-s<seed>)")
     res = ap.add_mutually_exclusive_group()
