@@ -9,6 +9,9 @@ seeds that succeed at the end.
 
     python benchmarks/fidelity_batch.py --seeds 8                       # rigid_formation "open"
     python benchmarks/fidelity_batch.py --seeds 16 --variant hard --literal
+    python benchmarks/fidelity_batch.py --mission escort --variant thesis --seeds 48
+
+(``benchmarks/fidelity_batch_circular.py`` adds mission 3's swap steps.)
 """
 
 from __future__ import annotations

@@ -161,9 +161,9 @@ def test_render_matches_the_single_env_after_the_loss():
 
 def test_batched_outcomes_agree_with_singles():
     """Where contacts happen trajectories may part; outcomes over seeds 0..5 must agree."""
-    from fidelity_batch_escort import batched_outcomes
+    from fidelity_batch import batched_outcomes
 
-    out = batched_outcomes(6, "thesis", "nsb")
+    out = batched_outcomes(6, "escort", "nsb", variant="thesis")
     b, s = out["batch"], out["single"]
     assert abs(len(b["contact"]) - len(s["contact"])) <= 2
     assert abs(len(b["success"]) - len(s["success"])) <= 2
