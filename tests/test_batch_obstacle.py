@@ -398,3 +398,31 @@ def test_bad_input():
         closest_obstacles_batch(pb, alive, points=np.zeros((3, 1, 2)))
     with pytest.raises(TaskDefinitionError):
         ObstacleAvoidance(safe_distance=-1.0)
+
+
+def test_levels_of_one_stack_share_search_tables_only_when_they_search_the_same():
+    """The ranks > 0 of one compose share a sorted candidate table; a level holding other
+    obstacles (or other ranges) must not read another level's table."""
+    from nsb_gym.controllers import compose
+
+    rng = np.random.default_rng(3)
+    B, n = 4, 6
+    p = rng.uniform(0, 1, (B, n, 2))
+    alive = rng.random((B, n)) > 0.2
+    balls = rng.uniform(0, 1, (B, 1, 2))
+    other = rng.uniform(0, 1, (B, 1, 2))
+    tasks = [ObstacleAvoidance(points=balls, safe_distance=0.3, rank=1),
+             ObstacleAvoidance(points=other, safe_distance=0.3, rank=2),
+             ObstacleAvoidance(points=balls, safe_distance=0.3, activation_range=0.5, rank=2)]
+    from nsb_gym.controllers import Barycenter
+
+    stack = [(t, None) for t in tasks] + [(Barycenter(), [0.5, 0.5])]
+    v = compose(p, stack, alive=alive)
+    for b in range(B):
+        a = alive[b]
+        if not a.any():
+            continue
+        single = [(ObstacleAvoidance(points=pts[b], safe_distance=0.3, rank=t.rank,
+                                     activation_range=t.activation_range), None)
+                  for t, pts in zip(tasks, (balls, other, balls))] + [(Barycenter(), [0.5, 0.5])]
+        np.testing.assert_allclose(v[b][a], compose(p[b][a], single), rtol=0, atol=1e-12)

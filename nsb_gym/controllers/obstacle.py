@@ -376,7 +376,7 @@ class ObstacleAvoidance(Task):
         return mask
 
     # ------------------------------------------------------------------------- batches
-    def _search_b(self, p, alive, static_range) -> ClosestObstacles:
+    def _search_b(self, p, alive, static_range, cache=None) -> ClosestObstacles:
         B = p.shape[0]
         if self._env_count is not None and self._env_count != B:
             raise InvalidInput(f"p: a batch of B = {B} envs, but the task holds per-env obstacles "
@@ -386,10 +386,11 @@ class ObstacleAvoidance(Task):
                 and p.shape[1] >= _GRID_MIN):
             self._statics = _Statics(self._points, self._segments)
         return _closest_batch(p, alive, pts, seg, self.avoid_robots, self.robot_activation_range,
-                              static_range, self.rank, self._statics)
+                              static_range, self.rank, self._statics, cache)
 
     def _prepare_b(self, p, alive, shared):
-        c = self._search_b(p, alive, self.activation_range)
+        # the levels of one stack share the search tables through ``shared``
+        c = self._search_b(p, alive, self.activation_range, shared)
         rows = c.dist < np.inf
         dist = np.where(rows, c.dist, 0.0)
         dx = p[..., 0] - c.point[..., 0]

@@ -672,12 +672,13 @@ def _batch_statics(pts, seg, B):
 
 
 def _closest_batch(p, alive, pts, seg, avoid_robots, robot_range, static_range, rank,
-                   statics=None) -> ClosestObstacles:
+                   statics=None, cache=None) -> ClosestObstacles:
     """:func:`closest_obstacles_batch` on validated input.
 
     ``pts`` (Bp, kp, 2) and ``seg`` (Bs, ks, 2, 2) with Bp, Bs in {1, B}; ``statics``: a
     :class:`_Statics` of shared obstacles for the per-env fallback of large teams (built there
-    if None).
+    if None); ``cache``: a dict living for one evaluation of a stack at ``p`` (a composition's
+    ``shared``), where the searches of its obstacle levels share their candidate tables.
     """
     B, n = alive.shape
     if n > _DENSE_ROBOTS_MAX:
@@ -686,7 +687,8 @@ def _closest_batch(p, alive, pts, seg, avoid_robots, robot_range, static_range, 
     k = pts.shape[1] + seg.shape[1] + n
     step = max(1, _BATCH_CELLS // (n * k))
     if B <= step:
-        return _closest_dense_b(p, alive, pts, seg, avoid_robots, robot_range, static_range, rank)
+        return _closest_dense_b(p, alive, pts, seg, avoid_robots, robot_range, static_range, rank,
+                                cache)
     parts = []
     for a in range(0, B, step):  # chunks of envs bound the (B, n, n + k) temporaries
         b = min(a + step, B)
@@ -735,7 +737,23 @@ def _pick(a, j):
     return np.take_along_axis(np.broadcast_to(a, j.shape + a.shape[2:]), j[..., None], 2)[..., 0]
 
 
-def _closest_dense_b(p, alive, pts, seg, avoid_robots, robot_range, static_range, rank):
+def _robot_sq_table(x, y, alive, cache):
+    """(B, n, n) squared robot-robot distances, inf for the robot itself and dead robots
+    (computed once per ``cache``, i.e. once per stack evaluation; read-only)."""
+    e2 = None if cache is None else cache.get("search.robot_e2")
+    if e2 is None:
+        B, n = alive.shape
+        dx, dy = x[:, :, None] - x[:, None, :], y[:, :, None] - y[:, None, :]
+        e2 = dx * dx + dy * dy
+        e2.reshape(B, n * n)[:, ::n + 1] = np.inf  # the robot itself
+        np.copyto(e2, np.inf, where=~alive[:, None, :])  # dead robots are no obstacles
+        if cache is not None:
+            cache["search.robot_e2"] = e2
+    return e2
+
+
+def _closest_dense_b(p, alive, pts, seg, avoid_robots, robot_range, static_range, rank,
+                     cache=None):
     """The dense batched search, one pass of NumPy calls over (B, n, candidates) tables.
 
     Rank 0 is :func:`_closest`'s rule: the nearest point and the nearest segment point by
@@ -743,9 +761,17 @@ def _closest_dense_b(p, alive, pts, seg, avoid_robots, robot_range, static_range
     unless nearer than ``static_range``; then the nearest other robot by squared distance, taken
     if nearer than ``robot_range`` and strictly nearer than the static one. Rank k > 0 is
     :func:`_kth_closest`'s: column k of a stable sort of the distances to the candidates
-    [points, segments, robots]. Both with :func:`_closest_scalar`'s arithmetic.
+    [points, segments, robots]. Both with :func:`_closest_scalar`'s arithmetic. With a
+    ``cache``, the robot-robot table and the sorted candidate table of the ranks k > 0 are
+    computed once for all the levels that search the same obstacles with the same ranges.
     """
     B, n = alive.shape
+    key = None
+    if rank and cache is not None:
+        key = ("search.sorted", avoid_robots, robot_range, static_range)
+        hit = cache.get(key)
+        if hit is not None and np.array_equal(hit[0], pts) and np.array_equal(hit[1], seg):
+            return _kth_of_sorted(p, hit[2], rank)
     x, y = np.ascontiguousarray(p[..., 0]), np.ascontiguousarray(p[..., 1])
     x3, y3 = x[:, :, None], y[:, :, None]
     robots = avoid_robots and n > 1
@@ -800,10 +826,7 @@ def _closest_dense_b(p, alive, pts, seg, avoid_robots, robot_range, static_range
         dist[far], kind[far], index[far] = np.inf, KIND_NONE, -1
         qx, qy = np.where(far, x, qx), np.where(far, y, qy)
     if robots:
-        dx, dy = x3 - x[:, None, :], y3 - y[:, None, :]
-        e2 = dx * dx + dy * dy
-        e2.reshape(B, n * n)[:, ::n + 1] = np.inf  # the robot itself
-        np.copyto(e2, np.inf, where=~alive[:, None, :])  # dead robots are no obstacles
+        e2 = _robot_sq_table(x, y, alive, cache)
         if rank:
             d = np.sqrt(e2)
             d[~(d < robot_range)] = np.inf
@@ -821,23 +844,39 @@ def _closest_dense_b(p, alive, pts, seg, avoid_robots, robot_range, static_range
             qy = np.where(better, np.take_along_axis(y, j, 1), qy)
             kind[better], index[better] = KIND_ROBOT, j[better]
     if rank:
-        dist = np.full((B, n), np.inf)
-        qx, qy = x.copy(), y.copy()
+        table = None
         if d_cols:
             D = np.concatenate(d_cols, axis=2)
-            if D.shape[2] > rank:
-                D[~alive] = np.inf
-                col = np.argsort(D, axis=2, kind="stable")[..., rank]
-                d = _pick(D, col)
-                hit = np.isfinite(d)
-                dist[hit] = d[hit]
-                qx[hit] = _pick(np.concatenate(x_cols, axis=2), col)[hit]
-                qy[hit] = _pick(np.concatenate(y_cols, axis=2), col)[hit]
-                kind[hit] = np.concatenate(kinds)[col][hit]
-                index[hit] = np.concatenate(idxs)[col][hit]
+            D[~alive] = np.inf
+            table = (D, np.argsort(D, axis=2, kind="stable"), np.concatenate(x_cols, axis=2),
+                     np.concatenate(y_cols, axis=2), np.concatenate(kinds), np.concatenate(idxs))
+        if key is not None:
+            cache[key] = (pts, seg, table)
+        return _kth_of_sorted(p, table, rank)
     else:
         dead = ~alive
         if dead.any():
             dist[dead], kind[dead], index[dead] = np.inf, KIND_NONE, -1
             qx, qy = np.where(dead, x, qx), np.where(dead, y, qy)
+    return ClosestObstacles(dist, np.stack([qx, qy], axis=-1), kind, index)
+
+
+def _kth_of_sorted(p, table, rank) -> ClosestObstacles:
+    """Column ``rank`` of a sorted candidate table (D, order, x, y, kinds, indices) of
+    :func:`_closest_dense_b` (None: no candidate)."""
+    B, n = p.shape[:2]
+    dist = np.full((B, n), np.inf)
+    qx, qy = p[..., 0].copy(), p[..., 1].copy()
+    kind = np.zeros((B, n), dtype=np.int64)
+    index = np.full((B, n), -1, dtype=np.int64)
+    if table is not None and table[0].shape[2] > rank:
+        D, order, xc, yc, kinds, idxs = table
+        col = order[..., rank]
+        d = _pick(D, col)
+        hit = np.isfinite(d)
+        dist[hit] = d[hit]
+        qx[hit] = _pick(xc, col)[hit]
+        qy[hit] = _pick(yc, col)[hit]
+        kind[hit] = kinds[col][hit]
+        index[hit] = idxs[col][hit]
     return ClosestObstacles(dist, np.stack([qx, qy], axis=-1), kind, index)
