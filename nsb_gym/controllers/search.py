@@ -681,7 +681,7 @@ def _closest_batch(p, alive, pts, seg, avoid_robots, robot_range, static_range, 
     ``shared``), where the searches of its obstacle levels share their candidate tables.
     """
     B, n = alive.shape
-    if n > _DENSE_ROBOTS_MAX:
+    if n > _DENSE_ROBOTS_MAX or B == 1:  # one env: the single search (its Python-float path)
         return _closest_batch_loop(p, alive, pts, seg, avoid_robots, robot_range, static_range,
                                    rank, statics)
     k = pts.shape[1] + seg.shape[1] + n
