@@ -29,6 +29,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_nsb.py
 	$(PY) benchmarks/bench_envs.py
 	$(PY) benchmarks/bench_residual.py
+	$(PY) benchmarks/bench_vector.py --skip-vmas   # pip install -e .[bench] for the VMAS column
 
 # the README's residual-learning results (about 2 h on 2 cores: six PPO runs, two at a time)
 results: $(STAMP)
