@@ -66,7 +66,9 @@ def test_shared_policy_entries_are_the_robots():
     (o, r, d, i), (oc, rc, dc, ic) = vec.step_wait(), cen.step_wait()
     np.testing.assert_array_equal(o.reshape(B, -1), oc)
     np.testing.assert_array_equal(r.reshape(B, n), np.repeat(rc[:, None], n, axis=1))
+    np.testing.assert_array_equal(d.reshape(B, n), np.repeat(dc[:, None], n, axis=1))
     assert all(e["alive"] for e in i)
+    assert [e["success"] for e in i] == [e["success"] for e in ic for _ in range(n)]
 
 
 def test_ppo_trains_on_the_batched_vec_env():

@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 from nsb_gym.envs import escort_v0
-from nsb_gym.envs.missions.escort import EscortBatch
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "benchmarks"))
 
@@ -115,15 +114,19 @@ def test_event_clocks_are_per_env():
 
 
 def test_refresh_of_changed_envs_keeps_the_others_measured_snapshot():
-    """A loss in one env draws new noise there only; the other env keeps its measured state."""
+    """A loss in one env draws new noise there only; the other env keeps its snapshot (true and
+    measured, ball included)."""
     venv = escort_v0.VectorEnv(num_envs=2, variant="hard")
     venv.reset(seed=0)
     venv.step(venv.expert_action())
     sim = venv.sim
-    before = sim.snap
+    before, before_true = sim.snap, sim.true_snap
     sim.remove_robot(1, 2)
-    EscortBatch._refresh(sim, np.array([False, True]))
+    sim.push_ball(0, (0.3, 0.0))  # env 0's world changes, but env 0 is not refreshed
+    sim.refresh(np.array([False, True]))
     after = sim.snap
+    np.testing.assert_array_equal(sim.true_snap.ball_velocity[0], before_true.ball_velocity[0])
+    np.testing.assert_array_equal(sim.true_snap.positions[0], before_true.positions[0])
     np.testing.assert_array_equal(after.positions[0], before.positions[0])
     np.testing.assert_array_equal(after.headings[0], before.headings[0])
     assert not np.array_equal(after.positions[1], before.positions[1])

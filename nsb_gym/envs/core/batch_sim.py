@@ -128,7 +128,7 @@ class BatchSim:
 
         A reset of every environment rebuilds the physics world, as a single environment does;
         a partial reset (autoreset) puts the chosen environments back in place."""
-        B, n, cfg = self.B, self.n, self.cfg
+        B, n = self.B, self.n
         envs = self._all if envs is None else np.asarray(envs, dtype=bool)
         if rngs is not None:
             for b in np.flatnonzero(envs):
@@ -210,20 +210,25 @@ class BatchSim:
 
     # ------------------------------------------------------------------ state
     def refresh(self, envs=None):
-        """Read the world and draw a new measured snapshot for the environments ``envs`` (B,)
-        bool (None: all); the others keep their measured state (their world did not change, or
-        they are about to be reset)."""
+        """Read the world and take a new snapshot of the environments ``envs`` (B,) bool (None:
+        all), drawing their measurement noise; the others keep their snapshot, true and measured
+        (a single env refreshes only itself: e.g. after a robot loss in one env, or for envs
+        about to be reset)."""
         p, th, v, (bp, bv) = self.world.read()
-        self.true_positions, self.true_headings, self.velocities = p, th, v
         alive = self.world.alive.copy()
+        part = envs is not None and self.true_snap is not None and not envs.all()
+        if part:
+            keep, old = ~envs, self.true_snap
+            p[keep], th[keep], v[keep] = old.positions[keep], old.headings[keep], old.velocities[keep]
+            if bp is not None:
+                bp[keep], bv[keep] = old.ball[keep], old.ball_velocity[keep]
+        self.true_positions, self.true_headings, self.velocities = p, th, v
         self.true_snap = BatchSnapshot(self.time.copy(), p, th, v, alive, bp, bv)
         cfg = self.cfg
         if cfg.position_noise > 0 or cfg.heading_noise > 0:
             mp, mth = p.copy(), th.copy()
             envs = self._all if envs is None else envs
-            if self.snap is not None and not envs.all():
-                # the other envs' world did not change: they keep their measured snapshot
-                keep = ~envs
+            if part:
                 mp[keep], mth[keep] = self.snap.positions[keep], self.snap.headings[keep]
             for b in np.flatnonzero(envs):
                 a = alive[b]

@@ -41,7 +41,6 @@ import numpy as np
 
 from ...controllers import Barycenter, Circle, Perimeter
 from ..core.batch_scenario import BatchScenario, Layout, batch_norm
-from ..core.batch_sim import BatchSnapshot
 from ..core.config import GroundConfig
 from ..core.geometry import norm, obstacle_violation, roll_rows, sample_positions
 from ..core.scenario import Scenario
@@ -304,35 +303,8 @@ class EscortBatch(BatchScenario):
             for b in np.flatnonzero(due):
                 sim.push_ball(b, vel)
             done[due, 2 + k] = True
-        if changed.any():
-            self._refresh(sim, changed)
-
-    @staticmethod
-    def _refresh(sim, changed):
-        """``sim.refresh(changed)`` for the envs whose robots changed (lost or returned).
-
-        As the single env's ``sim.refresh()`` after a loss or a return, it draws new
-        measurement noise in those envs. ``BatchSim.refresh(envs)`` gives the other envs a
-        noise-free measured snapshot (and the ball velocity after a push of this step, which the
-        single env sees only at its next step), so their previous snapshots are put back.
-        """
-        old, old_true = sim.snap, sim.true_snap
-        sim.refresh(changed)
-        if changed.all():
-            return
-        keep = ~changed
-        new, new_true = sim.snap, sim.true_snap
-        bv = new_true.ball_velocity.copy()
-        bv[keep] = old_true.ball_velocity[keep]
-        true = BatchSnapshot(new_true.time, new_true.positions, new_true.headings,
-                             new_true.velocities, new_true.alive, new_true.ball, bv)
-        if new is new_true:
-            sim.snap = sim.true_snap = true
-            return
-        mp, mth = new.positions.copy(), new.headings.copy()
-        mp[keep], mth[keep] = old.positions[keep], old.headings[keep]
-        sim.true_snap = true
-        sim.snap = BatchSnapshot(new.time, mp, mth, new.velocities, new.alive, new.ball, bv)
+        if changed.any():  # a new snapshot (and noise) in the envs whose robots changed
+            sim.refresh(changed)
 
     # tasks --------------------------------------------------------------------------------
     def radius(self, n_active) -> np.ndarray:
