@@ -170,3 +170,25 @@ def test_batched_outcomes_agree_with_singles():
     b, s = out["batch"], out["single"]
     assert abs(len(b["contact"]) - len(s["contact"])) <= 2
     assert abs(len(b["success"]) - len(s["success"])) <= 2
+
+
+def test_a_robot_returning_near_a_wall_comes_back_inside_the_arena():
+    """The target rolled to the right wall: the return point (0.8 m away at 0.3 rad) lies past
+    the wall; single and batched envs put the robot back inside, at the same place."""
+    kw = dict(variant="static", target_start=(1.9, 1.1), loss_time=1.0, return_time=6.0,
+              pushes=((1.5, (0.4, 0.0)),))
+    venv = escort_v0.VectorEnv(num_envs=2, **kw)
+    venv.reset(seed=0)
+    single = escort_v0.GymEnv(**kw)
+    single.reset(seed=0)
+    for _ in range(65):
+        venv.step(np.zeros(venv.action_space.shape))
+        single.step(np.zeros(single.action_space.shape))
+    x0, y0, x1, y1 = venv.config.arena
+    lost = venv.config.lost_robot
+    for q in (venv.positions[0, lost], venv.positions[1, lost],
+              single.unwrapped.sim.true_positions[lost]):
+        assert x0 < q[0] < x1 and y0 < q[1] < y1, q
+    np.testing.assert_allclose(venv.positions[0, lost], single.unwrapped.sim.true_positions[lost],
+                               atol=1e-9)
+    assert venv.alive.all()

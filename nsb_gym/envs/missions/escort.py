@@ -46,7 +46,15 @@ from ..core.geometry import norm, obstacle_violation, roll_rows, sample_position
 from ..core.scenario import Scenario
 from ..core.supervisor import ObstacleLevels
 
-__all__ = ["EscortConfig", "EscortScenario", "EscortBatch", "escort_radius"]
+__all__ = ["EscortConfig", "EscortScenario", "EscortBatch", "escort_radius", "return_position"]
+
+
+def return_position(cfg, q) -> np.ndarray:
+    """Where the lost robot comes back: ``q`` (2,) m (``return_distance`` from the target at
+    angle 0.3 rad), moved inside the arena's walls if the target has rolled near one."""
+    x0, y0, x1, y1 = cfg.arena
+    m = cfg.robot_radius + 0.02  # the walls' faces are 1 cm inside the arena, and 1 cm of play
+    return np.clip(q, (x0 + m, y0 + m), (x1 - m, y1 - m))
 
 
 def escort_radius(window: float, n: int) -> float:
@@ -130,7 +138,7 @@ class EscortScenario(Scenario):
         if cfg.return_time is not None and t >= cfg.return_time and "return" not in self._events_done:
             self._events_done.add("return")
             c = sim.ball_position
-            q = c + cfg.return_distance * np.array([np.cos(0.3), np.sin(0.3)])
+            q = return_position(cfg, c + cfg.return_distance * np.array([np.cos(0.3), np.sin(0.3)]))
             sim.world.restore_robot(cfg.lost_robot, q, np.pi + 0.3)
             changed = True
         for k, (tp, vel) in enumerate(cfg.pushes):
@@ -295,7 +303,8 @@ class EscortBatch(BatchScenario):
             if due.any():
                 c = sim.ball_position
                 for b in np.flatnonzero(due):
-                    sim.restore_robot(b, cfg.lost_robot, c[b] + self._return_offset, np.pi + 0.3)
+                    sim.restore_robot(b, cfg.lost_robot,
+                                      return_position(cfg, c[b] + self._return_offset), np.pi + 0.3)
             done[due, self.RETURN] = True
             changed |= due
         for k, (tp, vel) in enumerate(cfg.pushes):
