@@ -77,12 +77,18 @@ class GroundConfig:
                              f"expected one of {self.VARIANTS}")
         _check(isinstance(self.n_robots, (int, np.integer)) and self.n_robots >= self.min_robots,
                f"n_robots: expected an integer >= {self.min_robots}, got {self.n_robots!r}")
-        for name in ("duration", "dt", "robot_radius", "max_speed", "max_turn_rate", "heading_offset"):
+        for name in ("duration", "dt"):
             v = getattr(self, name)
             _check(np.isfinite(v) and v > 0, f"{name}: must be finite and > 0, got {v!r}")
         _check(self.n_substeps >= 1, f"n_substeps: must be >= 1, got {self.n_substeps}")
-        _check(self.drive in ("unicycle", "holonomic"),
-               f"drive: expected 'unicycle' or 'holonomic', got {self.drive!r}")
+        # the embodiments check their own fields (speed limits, radius, ...): every one ``drive``
+        # can name, since the config carries the fields of all of them
+        from .embodiment import EMBODIMENTS
+
+        _check(self.drive in EMBODIMENTS,
+               f"drive: expected one of {sorted(EMBODIMENTS)}, got {self.drive!r}")
+        for embodiment in EMBODIMENTS.values():
+            embodiment.validate(self)
         _check(self.position_noise >= 0 and self.heading_noise >= 0, "position_noise/heading_noise: must be >= 0")
         _check(self.command_period is None or self.command_period > 0, "command_period: must be > 0 or None")
         _check(0 <= self.packet_loss < 1, f"packet_loss: must be in [0, 1), got {self.packet_loss}")
