@@ -426,3 +426,15 @@ def test_levels_of_one_stack_share_search_tables_only_when_they_search_the_same(
                                      activation_range=t.activation_range), None)
                   for t, pts in zip(tasks, (balls, other, balls))] + [(Barycenter(), [0.5, 0.5])]
         np.testing.assert_allclose(v[b][a], compose(p[b][a], single), rtol=0, atol=1e-12)
+
+
+def test_rows_switched_off_by_the_gate_have_value_zero():
+    """A braking row the gate drops does not exist: its value and error are 0, as a missing
+    slot's (the single path drops the row)."""
+    p = np.array([[[0.0, 0.0], [0.25, 0.0], [3.0, 3.0]]])
+    task = ObstacleAvoidance(safe_distance=0.16, activation_range=0.3, braking=True)
+    s = task._prepare_b(p, np.ones((1, 3), bool), {})
+    away = np.array([[[-0.1, 0.0], [0.1, 0.0], [0.0, 0.0]]])  # the pair separates: gate drops
+    g, _ = task._gate_b(s, None, away)
+    assert not g.rows.any() and s.rows[0, :2].all()
+    np.testing.assert_array_equal(task._value_b(g), 0.0)

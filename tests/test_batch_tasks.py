@@ -550,3 +550,32 @@ def test_batched_barycenter_is_bit_exact(seed, B, n):
             assert mean[b].tolist() == [c.real, c.imag]
             np.testing.assert_array_equal(d[b][a], p[b][a] - [c.real, c.imag])
         assert np.all(d[b][~a] == 0.0)
+
+
+def test_alive_with_a_single_configuration_is_an_error():
+    """A mask with one (n, 2) configuration is refused everywhere (it was ignored by the task
+    methods, silently using every robot)."""
+    from nsb_gym.controllers import ObstacleAvoidance
+
+    p = np.random.default_rng(0).normal(size=(4, 2))
+    m = np.array([True, False, True, True])
+    calls = [lambda: Barycenter().value(p, alive=m), lambda: Barycenter().error(p, [0, 0], alive=m),
+             lambda: Barycenter().velocity(p, [0, 0], alive=m),
+             lambda: Barycenter().null_project(p, np.zeros((4, 2)), alive=m),
+             lambda: ObstacleAvoidance().closest(p, alive=m),
+             lambda: ObstacleAvoidance(points=[[0, 0]]).active(p, alive=m)]
+    for call in calls:
+        with pytest.raises(InvalidInput, match="alive: applies to a batch"):
+            call()
+
+
+def test_batched_desired_values_take_only_the_documented_shapes():
+    """(m,), (B, m), (m/2, 2), (B, m/2, 2) and (if allowed) a scalar; an (n, 2) array for an
+    n-row task is not reread as (B, n)."""
+    p = np.random.default_rng(1).normal(size=(2, 4, 2))
+    with pytest.raises(InvalidInput, match="sigma_d"):
+        Circle().velocity(p, np.ones((4, 2)))
+    for sd in (np.ones(8), np.ones((2, 8)), np.ones((4, 2)), np.ones((2, 4, 2))):
+        RigidFormation().velocity(p, sd)
+    with pytest.raises(InvalidInput, match="sigma_d"):
+        RigidFormation().velocity(p, np.ones((8, 2)))

@@ -9,7 +9,8 @@ import numpy as np
 from .errors import InvalidGain, InvalidInput
 
 __all__ = ["as_positions", "as_velocities", "as_vector", "check_gain", "as_points", "as_segments",
-           "as_batch_positions", "as_alive", "as_batch_vector", "as_batch_velocities"]
+           "as_batch_positions", "as_alive", "as_batch_vector", "as_batch_velocities",
+           "single_only"]
 
 
 def _all_finite(a: np.ndarray) -> bool:
@@ -143,10 +144,10 @@ def as_batch_vector(x, B: int, m: int, name: str, allow_scalar: bool = False) ->
     (B, m) array gives one per env; (m/2, 2) and (B, m/2, 2) are flattened; a scalar is
     broadcast if ``allow_scalar``."""
     a = np.asarray(x, dtype=np.float64)
+    pairs = m % 2 == 0 and m > 0
     shared = a.shape == (m,) or (allow_scalar and a.ndim == 0) or (
-        a.ndim in (2, 3) and a.shape[-1] == 2 and a.size == m)
-    if not (shared or a.shape == (B, m) or (a.ndim in (2, 3) and a.shape[-1] == 2
-                                           and a.size == B * m)):
+        pairs and a.shape == (m // 2, 2))
+    if not (shared or a.shape == (B, m) or (pairs and a.shape == (B, m // 2, 2))):
         hint = " or a scalar" if allow_scalar else ""
         raise InvalidInput(f"{name}: expected shape ({m},) or ({B}, {m}){hint}, got {a.shape}")
     if not _all_finite(a):  # before broadcasting: each value once
@@ -168,3 +169,10 @@ def as_batch_velocities(v, B: int, n: int, name: str = "v") -> np.ndarray:
     if not _all_finite(a):
         raise InvalidInput(f"{name}: contains NaN or inf")
     return a
+
+
+def single_only(alive) -> None:
+    """Raise :class:`InvalidInput` if an ``alive`` mask comes with a single configuration."""
+    if alive is not None:
+        raise InvalidInput("alive: applies to a batch p (B, n, 2) only; a single configuration "
+                           "(n, 2) has every robot alive")

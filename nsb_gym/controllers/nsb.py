@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._validate import as_alive, as_batch_positions, as_positions
+from ._validate import as_alive, as_batch_positions, as_positions, single_only
 from .errors import InvalidInput
 from .tasks import Task, _bf, _bz, _zdot
 
@@ -56,7 +56,7 @@ def saturate(v, max_speed, mode: str = "per_robot", *, alive=None) -> np.ndarray
     """
     if np.ndim(v) == 3:
         return _saturate_b(v, max_speed, mode, alive)
-    _single_only(alive)
+    single_only(alive)
     v = np.asarray(v, dtype=np.float64)
     if v.ndim != 2 or v.shape[1] != 2:
         raise InvalidInput(f"v: expected an (n, 2) array of velocities, got shape {v.shape}")
@@ -77,12 +77,6 @@ def saturate(v, max_speed, mode: str = "per_robot", *, alive=None) -> np.ndarray
         peak = norm.max(initial=0.0)
         return v * (float(vmax) / peak) if peak > vmax else v.copy()
     raise InvalidInput(f"mode: unknown saturation mode {mode!r}; expected 'per_robot' or 'uniform'")
-
-
-def _single_only(alive) -> None:
-    if alive is not None:
-        raise InvalidInput("alive: applies to a batch p (B, n, 2) only; a single configuration "
-                           "(n, 2) has every robot alive")
 
 
 def _saturate_b(v, max_speed, mode, alive):
@@ -248,7 +242,7 @@ def compose(p, stack, *, alive=None, _states=None) -> np.ndarray:
     """
     if np.ndim(p) == 3:
         return _compose_b(*_batch_inputs(p, alive), _levels(stack), _states)
-    _single_only(alive)
+    single_only(alive)
     p = as_positions(p)
     levels = _levels(stack)
     v = None
@@ -269,7 +263,7 @@ def compose_terms(p, stack, *, alive=None) -> ComposeTerms:
     """
     if np.ndim(p) == 3:
         return _compose_terms_b(*_batch_inputs(p, alive), _levels(stack))
-    _single_only(alive)
+    single_only(alive)
     p = as_positions(p)
     levels = _levels(stack)
     shared = {}
@@ -301,7 +295,7 @@ def layered(p, stack, tolerance: float = 1e-3, *, alive=None, _states=None) -> n
     """
     if np.ndim(p) == 3:
         return _layered_b(*_batch_inputs(p, alive), _levels(stack), tolerance, _states)
-    _single_only(alive)
+    single_only(alive)
     p = as_positions(p)
     n = p.shape[0]
     v = np.zeros((n, 2))
@@ -329,7 +323,7 @@ def motor_schema(p, stack, weights=None, max_speed=None, *, alive=None,
     if batch:
         p, alive = _batch_inputs(p, alive)
     else:
-        _single_only(alive)
+        single_only(alive)
         p = as_positions(p)
     levels = _levels(stack)
     w = np.ones(len(levels)) if weights is None else np.asarray(weights, dtype=np.float64)

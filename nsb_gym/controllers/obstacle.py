@@ -50,7 +50,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._validate import as_alive, as_batch_positions, as_batch_vector, as_positions, as_vector
+from ._validate import (
+    as_alive,
+    as_batch_positions,
+    as_batch_vector,
+    as_positions,
+    as_vector,
+    single_only,
+)
 from .errors import InvalidInput, TaskDefinitionError
 from .search import (  # noqa: F401  (re-exported: the search used to live in this module)
     _DENSE_ROBOTS_MAX,
@@ -222,6 +229,7 @@ class ObstacleAvoidance(Task):
         if np.ndim(p) == 3:
             p = as_batch_positions(p)
             return self._search_b(p, as_alive(alive, p.shape[:2]), np.inf)
+        single_only(alive)
         return self._search(as_positions(p), np.inf)
 
     def _search(self, p, static_range) -> ClosestObstacles:
@@ -248,6 +256,7 @@ class ObstacleAvoidance(Task):
         """
         if np.ndim(p) == 3:
             return self._prepare_batch(p, alive).rows
+        single_only(alive)
         return self._prepare(as_positions(p)).active
 
     def _prepare(self, p):
@@ -419,7 +428,7 @@ class ObstacleAvoidance(Task):
         return s.n
 
     def _value_b(self, s):
-        return s.dist
+        return np.where(s.rows, s.dist, 0.0)  # rows the gate switched off do not exist either
 
     def _safe_b(self, s):
         """The safe distance of every slot: a scalar, or (B, n) by the kind of its obstacle."""

@@ -37,6 +37,7 @@ from ._validate import (
     as_vector,
     as_velocities,
     check_gain,
+    single_only,
 )
 from .errors import InvalidInput, TaskDefinitionError
 
@@ -156,6 +157,7 @@ class Task:
         """Task variable sigma = f(p), shape (m,), or (B, m) for a batch."""
         if np.ndim(p) == 3:
             return self._value_b(self._prepare_batch(p, alive))
+        single_only(alive)
         return self._value(self._prepare(as_positions(p)))
 
     def jacobian(self, p) -> np.ndarray:
@@ -189,6 +191,7 @@ class Task:
         if np.ndim(p) == 3:
             s = self._prepare_batch(p, alive)
             return self._error_b(s, self._sigma_d_b(sigma_d, s), self._value_b(s))
+        single_only(alive)
         s = self._prepare(as_positions(p))
         sig = self._value(s)
         return self._sigma_d(sigma_d, sig.shape[0], s) - sig
@@ -198,6 +201,7 @@ class Task:
         or (B, n, 2) for a batch (dead robots 0)."""
         if np.ndim(p) == 3:
             return self._velocity_b(self._prepare_batch(p, alive), sigma_d, sigma_d_dot)[0]
+        single_only(alive)
         return self._velocity(self._prepare(as_positions(p)), sigma_d, sigma_d_dot)[0]
 
     def null_project(self, p, v, alive=None) -> np.ndarray:
@@ -206,6 +210,7 @@ class Task:
         if np.ndim(p) == 3:
             s = self._prepare_batch(p, alive)
             return self._null_b(s, as_batch_velocities(v, s.B, s.n))
+        single_only(alive)
         p = as_positions(p)
         return self._null(self._prepare(p), as_velocities(v, p.shape[0]))
 
