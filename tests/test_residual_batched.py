@@ -569,3 +569,33 @@ def test_batched_vec_env_residual_option_and_shared_policy(sb3):
             assert e["null_violation"] == ic[b]["null_violation"] and e["alive"]
     with pytest.raises(ValueError, match="residual"):
         BatchedVecEnv(gid, num_envs=B, residual=0.3)
+
+
+def test_copies_of_the_wrapper_keep_the_final_state_expert():
+    """With SAME_STEP the last observation carries the expert at the final state, in a copy or
+    an unpickled wrapper too (their rebuilt native env starts without hooks); closing removes
+    the hook."""
+    import copy
+    import pickle
+
+    import gymnasium as gym
+    from gymnasium.vector import AutoresetMode
+
+    from nsb_gym.wrappers import ResidualNSBVector
+
+    def final_differs(w):
+        w.reset(seed=0)
+        for _ in range(4):
+            o, _, term, trunc, info = w.step(np.zeros((2, 12), np.float32))
+            if "final_obs" in info:
+                return not np.allclose(info["final_obs"][:, -12:], o[:, -12:])
+        raise AssertionError("no episode ended")
+
+    v = gym.make_vec("nsb_gym/BarycenterVariance-v0", num_envs=2, duration=0.3,
+                     autoreset_mode=AutoresetMode.SAME_STEP)
+    w = ResidualNSBVector(v)
+    for wrapper in (w, copy.deepcopy(w), pickle.loads(pickle.dumps(w))):
+        assert final_differs(wrapper)
+        assert len(wrapper.unwrapped.autoreset_hooks) == 1
+    w.close()
+    assert w.unwrapped.autoreset_hooks == []

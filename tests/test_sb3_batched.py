@@ -85,3 +85,42 @@ def test_bad_construction():
         BatchedVecEnv(GID, policy="mixed", num_envs=2)
     with pytest.raises(ValueError, match="SAME_STEP"):
         BatchedVecEnv(load("barycenter_variance").VectorEnv(num_envs=2))
+
+
+def test_reset_without_seed_and_learning_twice():
+    """SB3 keeps [None] * n seeds between resets: a reset without seed keeps the generators."""
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    vec = VecMonitor(BatchedVecEnv(GID, num_envs=2, duration=2.0, residual={"scale": 0.3}))
+    vec.reset()
+    vec.reset()
+    model = PPO("MlpPolicy", vec, n_steps=16, batch_size=32, n_epochs=1, seed=0, device="cpu")
+    model.learn(32)
+    model.learn(32)  # resets the env again (reset_num_timesteps), with SB3's [None] seeds
+    assert model.num_timesteps >= 32
+
+
+def test_shared_policy_final_step_reports_the_lost_robot_as_lost():
+    """On the step an episode ends, entries carry that step's infos (alive included), not the
+    new episode's."""
+    vec = BatchedVecEnv("nsb_gym/Escort-v0", policy="shared", num_envs=1, variant="static",
+                        loss_time=1.0, return_time=None, duration=2.0)
+    vec.reset()
+    lost = vec.venv.config.lost_robot
+    for t in range(20):
+        vec.step_async(np.zeros((vec.num_envs, 2), np.float32))
+        obs, rew, done, infos = vec.step_wait()
+    assert done.all()
+    assert infos[lost]["alive"] is False and infos[lost]["n_active"] == vec.n - 1
+    assert infos[lost]["terminal_observation"][6] == 0.0  # its alive flag in the last obs
+    assert obs[lost][6] == 1.0  # back in the arena in the new episode
+
+
+def test_env_method_runs_once_and_images_keep_the_chosen_env():
+    vec = BatchedVecEnv(GID, policy="shared", num_envs=2)
+    vec.reset()
+    calls = []
+    vec.venv.expert_action = lambda method="nsb", _f=vec.venv.expert_action: calls.append(1) or _f()
+    out = vec.env_method("expert_action")
+    assert len(out) == vec.num_envs and len(calls) == 1

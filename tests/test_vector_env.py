@@ -184,3 +184,69 @@ def test_partial_reset_keeps_the_other_envs_state():
         assert sim.metrics.errors["barycenter"][b] == m.errors["barycenter"][b]
     assert (sim.time[mask] == 0).all()
     assert not np.array_equal(sim.snap.positions[0], sim.true_positions[0])  # fresh noise
+
+
+class _EndsAt(gym.Wrapper):
+    """A single env whose episode terminates at its step ``k`` (partial autoresets)."""
+
+    def __init__(self, env, k):
+        super().__init__(env)
+        self.k = k
+
+    def reset(self, **kw):
+        self.t = 0
+        return self.env.reset(**kw)
+
+    def step(self, a):
+        o, r, te, tr, i = self.env.step(a)
+        self.t += 1
+        return o, r, te or self.t == self.k, tr, i
+
+
+def test_partial_autoreset_with_a_lost_robot_replays_sync_vector_env():
+    """Env 0 ends at step 90 with its robot lost while pushed into a wall: its next episode
+    starts exactly like a freshly built single env's (no stale contact correction of the robot
+    put back). Before the reset the robots are in contact with the walls, where the shared space
+    may solve contacts in another order, so only the new episode is compared."""
+    kw = dict(variant="static", loss_time=8.0, return_time=None, duration=30.0)
+    ends = np.array([90, 0])
+    vb = gym.make_vec("nsb_gym/Escort-v0", num_envs=2, **kw)
+    nat = vb.unwrapped
+    nat.scenario.terminated = lambda m: nat.sim.steps == ends
+    vs = gym.vector.SyncVectorEnv([lambda k=k: _EndsAt(gym.make("nsb_gym/Escort-v0", **kw), k)
+                                   for k in ends])
+    vb.reset(seed=1)
+    vs.reset(seed=1)
+    for t in range(95):
+        a = np.tile(np.float32([-1, 0]), (2, 6)) if t < 91 else np.zeros((2, 12), np.float32)
+        ob, rb, tb, trb, _ = vb.step(a)
+        os_, rs, ts, trs, _ = vs.step(a)
+        np.testing.assert_array_equal(tb, ts)
+        if t >= 90:  # the reset step and the new episode of env 0
+            np.testing.assert_allclose(ob[0], os_[0], rtol=0, atol=1e-6, err_msg=f"step {t}")
+
+
+def test_same_step_final_info_masks_mark_the_envs_that_ended():
+    from gymnasium.vector import AutoresetMode
+
+    venv = load("barycenter_variance").VectorEnv(num_envs=2, duration=0.5,
+                                                  autoreset_mode=AutoresetMode.SAME_STEP)
+    venv.scenario.terminated = lambda m: np.array([venv.sim.steps[0] == 3, False])
+    venv.reset(seed=0)
+    for _ in range(3):
+        _, _, term, _, info = venv.step(venv.expert_action())
+    assert term.tolist() == [True, False]
+    assert info["_final_obs"].tolist() == [True, False]
+    assert info["final_info"]["_success"].tolist() == [True, False]
+    assert info["alive"].shape == (2, venv.n_robots)
+    info["_success"][0] = False  # each mask is its own array
+    assert info["_collisions"][0]
+
+
+def test_a_schedule_out_of_order_is_refused():
+    """The single env took the last listed level whose start has passed, the batch the one of
+    the latest start: an unsorted schedule is an error for both."""
+    for make in (lambda **k: gym.make("nsb_gym/BarycenterVariance-v0", **k),
+                 lambda **k: gym.make_vec("nsb_gym/BarycenterVariance-v0", num_envs=2, **k)):
+        with pytest.raises(ValueError, match="schedule: expected"):
+            make(variant="schedule", schedule=((0.0, 0.03), (6.0, 0.05), (3.0, 0.0)))

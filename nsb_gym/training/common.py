@@ -65,7 +65,9 @@ def make_vec_env(spec: dict, n_envs: int, seed: int, vec: str = "batched", monit
     (:class:`~nsb_gym.wrappers.BatchedVecEnv`, residual-wrapped by
     :class:`~nsb_gym.wrappers.ResidualNSBVector` if the spec says so), stepped in one call;
     "dummy" / "subproc": SB3's DummyVecEnv / SubprocVecEnv of single envs. Multi-agent specs give
-    ``n_envs * n_robots`` entries (one per robot, shared policy). Env b is seeded ``seed + b``.
+    ``n_envs * n_robots`` entries (one per robot, shared policy). With "batched", env b is seeded
+    ``seed + b``; with "dummy" / "subproc" SB3 seeds entry k with ``seed + k``, so a multi-agent
+    copy j is seeded ``seed + j * n_robots`` (the two are not the same seeds).
     """
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
 

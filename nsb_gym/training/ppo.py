@@ -123,7 +123,8 @@ def train(args) -> dict:
     os.makedirs(out, exist_ok=True)
     venv = make_vec_env(spec, args.n_envs, args.seed, args.vec,
                         monitor_path=os.path.join(out, "monitor.csv"))
-    eval_env = make_vec_env(spec, 1, args.seed + 10_000)  # reseeded before every evaluation
+    eval_env = make_vec_env(spec, 1, args.seed + 10_000, args.vec if args.vec != "subproc"
+                            else "dummy")  # reseeded before every evaluation
     if args.vecnormalize:
         venv = VecNormalize(venv, norm_obs=True, norm_reward=True, gamma=args.gamma)
         eval_env = VecNormalize(eval_env, norm_obs=True, norm_reward=False, training=False)

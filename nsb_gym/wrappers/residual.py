@@ -544,8 +544,6 @@ class ResidualNSBVector(VectorWrapper):
             env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP)
         self.autoreset_mode = mode
         self._final_expert = None
-        if mode == AutoresetMode.SAME_STEP:
-            env.unwrapped.autoreset_hooks.append(self._at_final_states)
         self.n_broken = np.zeros(B, dtype=np.int64)  # per episode, as ResidualNSB's counter
         self._resetting = np.zeros(B, dtype=bool)  # NEXT_STEP: envs the next step resets
         self._report = None
@@ -572,6 +570,13 @@ class ResidualNSBVector(VectorWrapper):
         u, self._report = self.core.command(a.reshape(B, n, 2))
         return u.reshape(B, -1).astype(np.float32)
 
+    def close(self, **kwargs):
+        """Remove this wrapper's autoreset hook from the native env, then close it."""
+        hooks = getattr(self.env.unwrapped, "autoreset_hooks", [])
+        if self._at_final_states in hooks:
+            hooks.remove(self._at_final_states)
+        return super().close(**kwargs)
+
     def _at_final_states(self, done):
         """Autoreset hook of the native env: the expert at the final states, before resetting."""
         self._final_expert = self.core.expert().copy()
@@ -580,6 +585,12 @@ class ResidualNSBVector(VectorWrapper):
         """Step the inner env; with SAME_STEP also return the expert at the final states (read
         by :meth:`_at_final_states` when the native env resets the envs that ended)."""
         self._final_expert = None
+        if self.autoreset_mode == AutoresetMode.SAME_STEP:
+            # registered here, not at construction: a copy or an unpickled wrapper has a rebuilt
+            # native env without hooks; the bound method compares equal, so it is added once
+            hooks = self.env.unwrapped.autoreset_hooks
+            if self._at_final_states not in hooks:
+                hooks.append(self._at_final_states)
         out = self.env.step(u)
         return out, self._final_expert
 

@@ -275,7 +275,7 @@ class BatchedVecEnv(VecEnv):
                 for b in np.flatnonzero(has[k]):
                     per_env[b][k] = info[k][b].copy()
             return per_env
-        alive = self.native.alive.tolist()
+        alive = info["alive"].tolist()  # of the step these infos are of (final or current)
         out = [dict(per_env[b], alive=alive[b][i]) for b in range(B) for i in range(n)]
         for k in own:
             rows = info[k].reshape(B, n, 2)
@@ -287,7 +287,7 @@ class BatchedVecEnv(VecEnv):
     def reset(self):
         """Reset every env (env b seeded ``s + b`` after :meth:`seed`)."""
         seed = None
-        if self._seeds:
+        if self._seeds and self._seeds[0] is not None:
             seed = int(self._seeds[0])
         obs, info = self.venv.reset(seed=seed)
         self.reset_infos = self._infos(info)
@@ -348,13 +348,11 @@ class BatchedVecEnv(VecEnv):
         setattr(self._owner(attr_name), attr_name, deepcopy(value))
 
     def env_method(self, method_name, *method_args, indices=None, **method_kwargs):
-        """Call a method of the env, once per entry.
-
-        The outermost wrapper's that has it, else the native env's.
-        """
+        """Call a method of the env once (the outermost wrapper's that has it, else the native
+        env's: the B envs are one object) and hand its result to every entry asked for."""
         owner = self._owner(method_name)
-        return [getattr(owner, method_name)(*method_args, **method_kwargs)
-                for _ in self._get_indices(indices)]
+        result = getattr(owner, method_name)(*method_args, **method_kwargs)
+        return [result for _ in self._get_indices(indices)]
 
     def env_is_wrapped(self, wrapper_class, indices=None):
         """Whether the batched env is wrapped by ``wrapper_class``, per entry.
@@ -366,10 +364,13 @@ class BatchedVecEnv(VecEnv):
 
     def get_images(self):
         """One frame per env (``render()`` of each env of the batch)."""
-        frames = []
-        for b in range(self.B):
-            self.native.render_env = b
-            frames.append(self.native.render())
+        frames, chosen = [], self.native.render_env
+        try:
+            for b in range(self.B):
+                self.native.render_env = b
+                frames.append(self.native.render())
+        finally:
+            self.native.render_env = chosen
         return frames
 
 

@@ -422,6 +422,7 @@ class BatchWorld:
                     self._teleport(body, shape, pos[j, i] + off, head[j, i])
                 else:
                     self._place(body, pos[j, i] + off, head[j, i])
+                    pymunk.Body.update_position(body, 0.0)  # no stale bias velocity (fresh body)
                     self.space.add(body, shape)
                     self.alive[b, i] = True
                     self._dirty = True

@@ -16,7 +16,8 @@ one NumPy call per operation, not B times. Conventions (Gymnasium 1.x):
   observation, with the last one in ``info["final_obs"]`` and the last infos in
   ``info["final_info"]`` (masks ``_final_obs``, ``_final_info``), as Stable-Baselines3 expects.
 * Infos: a dict of arrays, one entry per env (``info["success"][b]``), with the ``_key`` masks of
-  Gymnasium's vector infos; ``info["task_errors"]`` is a dict of (B,) arrays.
+  Gymnasium's vector infos; ``info["task_errors"]`` is a dict of (B,) arrays and
+  ``info["alive"]`` the (B, n) robots in the arena.
 * Seeding: ``reset(seed=s)`` seeds env i with ``s + i``, as :class:`gymnasium.vector.SyncVectorEnv`
   does, so env i replays the single env reset with seed ``s + i``; a list gives one seed per env.
 * ``expert_action(method)`` (B, 2 n) float32, ``positions`` (B, n, 2), ``alive`` (B, n);
@@ -185,10 +186,12 @@ class NSBVectorEnv(VectorEnv):
                 hook(done)
             self.sim.reset(envs=done)
             obs, info = self._obs(), self._info()
+            for k in [k for k in final_info if k.startswith("_")]:
+                final_info[k] = done.copy()  # Gymnasium's masks: the envs that ended
             info["final_obs"] = final_obs
-            info["_final_obs"] = done
+            info["_final_obs"] = done.copy()
             info["final_info"] = final_info
-            info["_final_info"] = done
+            info["_final_info"] = done.copy()
         if self.render_mode == "human":
             self.render()
         return obs, rew, term, trunc, info
@@ -214,10 +217,10 @@ class NSBVectorEnv(VectorEnv):
             "success": m.success.astype(bool),
             "sim_time": m.time.astype(np.float64),
             "n_active": self.sim.alive.sum(axis=1).astype(np.int64),
+            "alive": self.sim.alive.copy(),
         }
-        every = np.ones(self.num_envs, dtype=bool)
         for k in list(info):
-            info["_" + k] = every
+            info["_" + k] = np.ones(self.num_envs, dtype=bool)
         return info
 
     def render(self):

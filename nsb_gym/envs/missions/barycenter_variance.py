@@ -61,6 +61,13 @@ class BarycenterVarianceConfig(GroundConfig):
     success_barycenter: float = 0.03  # m
     success_variance: float = 0.003  # m^2
 
+    def __post_init__(self):
+        super().__post_init__()
+        starts = [t for t, _ in self.schedule]
+        if not self.schedule or any(b <= a for a, b in zip(starts, starts[1:])):
+            raise ValueError(f"schedule: expected ((start s, m^2), ...) with increasing start "
+                             f"times, got {self.schedule!r}")
+
 
 class BarycenterVarianceScenario(Scenario):
     """Mission 1 hooks."""
