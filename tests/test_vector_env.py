@@ -250,3 +250,22 @@ def test_a_schedule_out_of_order_is_refused():
                  lambda **k: gym.make_vec("nsb_gym/BarycenterVariance-v0", num_envs=2, **k)):
         with pytest.raises(ValueError, match="schedule: expected"):
             make(variant="schedule", schedule=((0.0, 0.03), (6.0, 0.05), (3.0, 0.0)))
+
+
+@pytest.mark.parametrize("mission", BATCHED)
+def test_env_0_is_the_single_env_bit_for_bit(mission):
+    """Env 0 sits at offset 0: in the hard variant (noise, packet loss, command delay and
+    period, unicycle drive) its positions are the single env's exactly, as long as no contact
+    happens (seed 3 has none); the reward to 1e-12."""
+    v = load(mission).VectorEnv(num_envs=2, variant="hard")
+    v.reset(seed=3)
+    s = load(mission).GymEnv(variant="hard")
+    s.reset(seed=3)
+    for t in range(150):
+        a = v.expert_action()
+        _, r, _, _, info = v.step(a)
+        _, r1, _, _, i1 = s.step(a[0])
+        assert i1["collisions"] == 0
+        np.testing.assert_array_equal(v.positions[0][v.alive[0]], s.unwrapped.sim.true_positions,
+                                      err_msg=f"step {t}")
+        assert abs(r[0] - r1) <= 1e-12  # the error norms are summed in another order

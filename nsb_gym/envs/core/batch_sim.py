@@ -230,16 +230,38 @@ class BatchSim:
             envs = self._all if envs is None else envs
             if part:
                 mp[keep], mth[keep] = self.snap.positions[keep], self.snap.headings[keep]
-            for b in np.flatnonzero(envs):
-                a = alive[b]
-                rng = self.rngs[b]
-                if cfg.position_noise > 0:
-                    mp[b, a] += rng.normal(0.0, cfg.position_noise, (int(a.sum()), 2))
-                if cfg.heading_noise > 0:
-                    mth[b, a] += rng.normal(0.0, cfg.heading_noise, int(a.sum()))
+            self._add_noise(mp, mth, alive, envs)
             self.snap = BatchSnapshot(self.true_snap.time, mp, mth, v, alive, bp, bv)
         else:
             self.snap = self.true_snap
+
+    def _add_noise(self, mp, mth, alive, envs):
+        """Each env's measurement noise from its own generator, in the single env's order
+        (positions of the robots in the arena, then their headings). An env with every robot
+        in the arena draws into a buffer with ``standard_normal(out=)``, the same numbers as
+        ``normal(0, std, size)`` (which is ``0 + std * z``) with less overhead per call."""
+        cfg = self.cfg
+        sp, sh = cfg.position_noise, cfg.heading_noise
+        full = envs & alive.all(axis=1)
+        zp, zh = np.zeros(mp.shape), np.zeros(mth.shape)
+        for b in np.flatnonzero(envs):
+            rng = self.rngs[b]
+            if full[b]:
+                if sp > 0:
+                    rng.standard_normal(out=zp[b])
+                if sh > 0:
+                    rng.standard_normal(out=zh[b])
+                continue
+            a = alive[b]
+            if sp > 0:
+                mp[b, a] += rng.normal(0.0, sp, (int(a.sum()), 2))
+            if sh > 0:
+                mth[b, a] += rng.normal(0.0, sh, int(a.sum()))
+        if full.any():
+            if sp > 0:
+                mp[full] += sp * zp[full]
+            if sh > 0:
+                mth[full] += sh * zh[full]
 
     # ------------------------------------------------------------------ expert
     def expert_velocities(self, method: str = "nsb") -> np.ndarray:
@@ -267,10 +289,12 @@ class BatchSim:
         live = self._all if envs is None else envs
         u = _saturate_rows(np.minimum(np.maximum(actions, -1.0), 1.0) * cfg.max_speed,
                            cfg.max_speed)
-        if cfg.packet_loss > 0:
+        if cfg.packet_loss > 0:  # each env's draw from its own generator, one mask applied
+            draw = np.ones((self.B, self.n))
             for b in np.flatnonzero(live):
-                lost = self.rngs[b].random(self.n) < cfg.packet_loss
-                u[b, lost] = self.last_u[b, lost]
+                self.rngs[b].random(out=draw[b])
+            lost = draw < cfg.packet_loss
+            u = np.where(lost[..., None], self.last_u, u)
         alive = w.alive.copy()
         dead = ~alive
         if dead.any():
