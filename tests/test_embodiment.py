@@ -1,5 +1,5 @@
-"""The embodiment interface: the config's drive selects it, each embodiment checks its own
-fields at construction, and the batched drive moves robots as the commands say."""
+"""The embodiment interface: the config's drive selects it, each embodiment's field rules are
+checked at construction, and the batched drive moves robots as the commands say."""
 
 from __future__ import annotations
 
@@ -13,16 +13,17 @@ from nsb_gym.envs.registry import load
 
 
 @pytest.mark.parametrize("kw, match", [
-    (dict(max_turn_rate=-1.0), "max_turn_rate: must be finite and > 0"),
-    (dict(heading_offset=float("nan")), "heading_offset: must be finite and > 0"),
-    (dict(robot_radius="a"), "robot_radius: must be finite and > 0"),
-    (dict(max_speed=float("inf")), "max_speed: must be finite and > 0"),
+    (dict(max_turn_rate=-1.0), "max_turn_rate: expected a finite number > 0"),
+    (dict(heading_offset=float("nan")), "heading_offset: expected a finite number > 0"),
+    (dict(robot_radius="a"), "robot_radius: expected a finite number > 0"),
+    (dict(max_speed=float("inf")), "max_speed: expected a finite number > 0"),
     (dict(wheel_quantization="yes"), "wheel_quantization: expected True or False"),
     (dict(wheel_quantization=2), "wheel_quantization: expected True or False"),
     (dict(drive="tank"), r"drive: expected one of \['holonomic', 'unicycle'\]"),
     (dict(drive="holonomic", max_turn_rate=0.0), "max_turn_rate"),
 ])
 def test_embodiment_fields_are_checked_at_construction(kw, match):
+    assert {"max_turn_rate", "heading_offset", "wheel_quantization"} <= set(Khepera.RULES)
     with pytest.raises(ValueError, match=match):
         gym.make("nsb_gym/BarycenterVariance-v0", **kw)
     with pytest.raises(ValueError, match=match):

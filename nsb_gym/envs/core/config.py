@@ -12,6 +12,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .embodiment import EMBODIMENTS
+from .fields import (
+    boolean,
+    box,
+    integer,
+    optional,
+    positive,
+    real,
+    text,
+    validate_fields,
+)
+
 __all__ = ["GroundConfig", "config_from_kwargs", "REALISM_HARD"]
 
 #: realism options switched on by every mission's "hard" variant (thesis 4.4.1 numbers)
@@ -69,9 +81,25 @@ class GroundConfig:
     #: variant names of the mission (first is the default)
     VARIANTS = ("default",)
 
+    #: the check of every field (:func:`~nsb_gym.envs.core.fields.validate_fields`); mission
+    #: configs add their own fields' rules
+    RULES = dict(
+        # the embodiments' own fields (speed limits, radius, ...): every one ``drive`` can name
+        **{k: r for e in EMBODIMENTS.values() for k, r in e.RULES.items()},
+        n_robots=integer(1), variant=text(), duration=positive(), dt=positive(),
+        n_substeps=integer(1), arena=box(), drive=text(),
+        position_noise=real(0.0), heading_noise=real(0.0),
+        command_period=optional(positive()), packet_loss=real(0.0, 1.0, hi_open=True),
+        command_delay=integer(0), expert_in_obs=boolean(), n_neighbours=integer(0),
+        n_obstacles=integer(0), contact_penalty=real(0.0), remove_failed=boolean(),
+        obstacle_levels=integer(1), braking=boolean(), activation_range=optional(positive()),
+        obstacle_activation_range=optional(positive()), ball_feedforward=boolean(),
+    )
+
     def __post_init__(self):
         if not self.variant:
             object.__setattr__(self, "variant", self.VARIANTS[0])
+        validate_fields(self)  # types and ranges of every field, then the relations below
         if self.variant not in self.VARIANTS:
             raise ValueError(f"variant: unknown variant {self.variant!r} for {type(self).__name__}; "
                              f"expected one of {self.VARIANTS}")
@@ -81,14 +109,8 @@ class GroundConfig:
             v = getattr(self, name)
             _check(np.isfinite(v) and v > 0, f"{name}: must be finite and > 0, got {v!r}")
         _check(self.n_substeps >= 1, f"n_substeps: must be >= 1, got {self.n_substeps}")
-        # the embodiments check their own fields (speed limits, radius, ...): every one ``drive``
-        # can name, since the config carries the fields of all of them
-        from .embodiment import EMBODIMENTS
-
         _check(self.drive in EMBODIMENTS,
                f"drive: expected one of {sorted(EMBODIMENTS)}, got {self.drive!r}")
-        for embodiment in EMBODIMENTS.values():
-            embodiment.validate(self)
         _check(self.position_noise >= 0 and self.heading_noise >= 0, "position_noise/heading_noise: must be >= 0")
         _check(self.command_period is None or self.command_period > 0, "command_period: must be > 0 or None")
         _check(0 <= self.packet_loss < 1, f"packet_loss: must be in [0, 1), got {self.packet_loss}")

@@ -27,6 +27,7 @@ from abc import ABC, abstractmethod
 import numpy as np
 
 from ...controllers.unicycle import point_offset_control, quantize, saturate_unicycle
+from .fields import boolean, positive
 
 __all__ = ["Embodiment", "Khepera", "HolonomicDisc", "EMBODIMENTS", "make_embodiment"]
 
@@ -44,33 +45,14 @@ class Embodiment(ABC):
     name = ""
     #: glyph the renderer draws ("unicycle": a disc with a heading tick, "disc")
     glyph = "disc"
-    #: config fields the embodiment reads (documentation and validation)
-    fields: tuple = ("max_speed", "robot_radius")
-
-    #: of :attr:`fields`, those that must be finite floats > 0 (the others are bools)
-    positive_fields: tuple = ("max_speed", "robot_radius")
+    #: the config fields the embodiment reads, with their rules
+    #: (:mod:`nsb_gym.envs.core.fields`): the config's checks include them
+    RULES: dict = dict(max_speed=positive(), robot_radius=positive())
 
     def __init__(self, cfg, n_envs: int, n: int):
         self.cfg = cfg
         self.B, self.n = int(n_envs), int(n)
         self.max_speed = float(cfg.max_speed)
-
-    @classmethod
-    def validate(cls, cfg) -> None:
-        """Check the embodiment's config fields (called by the config at construction): the
-        :attr:`positive_fields` finite and > 0, the other :attr:`fields` bools; raises
-        ``ValueError`` naming the field, its value and what is allowed."""
-        for name in cls.fields:
-            v = getattr(cfg, name)
-            if name in cls.positive_fields:
-                ok = isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool) \
-                    and np.isfinite(v) and v > 0
-                if not ok:
-                    raise ValueError(f"{name}: must be finite and > 0 (a {cls.__name__} field), "
-                                     f"got {v!r}")
-            elif not isinstance(v, (bool, np.bool_)):
-                raise ValueError(f"{name}: expected True or False (a {cls.__name__} field), "
-                                 f"got {v!r}")
 
     # command state ------------------------------------------------------------------------
     @abstractmethod
@@ -149,8 +131,8 @@ class Khepera(Embodiment):
 
     name = "unicycle"
     glyph = "unicycle"
-    fields = ("max_speed", "max_turn_rate", "heading_offset", "wheel_quantization", "robot_radius")
-    positive_fields = ("max_speed", "max_turn_rate", "heading_offset", "robot_radius")
+    RULES = dict(Embodiment.RULES, max_turn_rate=positive(), heading_offset=positive(),
+                 wheel_quantization=boolean())
     speed_quantum = 0.008  # m/s
     turn_quantum = float(np.deg2rad(9.0))  # rad/s
 

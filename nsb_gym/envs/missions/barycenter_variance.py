@@ -37,6 +37,7 @@ import numpy as np
 from ...controllers import AxisVariance, Barycenter
 from ..core.batch_scenario import BatchScenario, Layout, batch_norm
 from ..core.config import GroundConfig
+from ..core.fields import box, pair, point, points, positive, real, timed
 from ..core.geometry import norm, obstacle_violation, sample_positions
 from ..core.scenario import Scenario
 from ..core.supervisor import ObstacleLevels
@@ -49,6 +50,11 @@ class BarycenterVarianceConfig(GroundConfig):
     """Mission 1 parameters (thesis defaults; m, m^2, s)."""
 
     VARIANTS = ("fixed", "schedule", "hard")
+    RULES = dict(barycenter=point(), variance=pair(real(0.0)),
+                 schedule=timed(real(0.0), nonempty=True), safe_distance=positive(),
+                 gain_obstacle=positive(), gain_barycenter=positive(), gain_variance=positive(),
+                 start_box=box(), obstacles=points(), success_barycenter=positive(),
+                 success_variance=positive())
     barycenter: tuple = (0.80, 1.70)  # m, sigma_b,d
     variance: tuple = (0.0180, 0.0180)  # m^2, sigma_v,d ("fixed")
     schedule: tuple = ((0.0, 0.0300), (30.0, 0.0), (60.0, 0.0500))  # (start s, m^2 per axis)
@@ -60,13 +66,6 @@ class BarycenterVarianceConfig(GroundConfig):
     obstacles: tuple = ()  # extra point obstacles ((x, y), ...) m
     success_barycenter: float = 0.03  # m
     success_variance: float = 0.003  # m^2
-
-    def __post_init__(self):
-        super().__post_init__()
-        starts = [t for t, _ in self.schedule]
-        if not self.schedule or any(b <= a for a, b in zip(starts, starts[1:])):
-            raise ValueError(f"schedule: expected ((start s, m^2), ...) with increasing start "
-                             f"times, got {self.schedule!r}")
 
 
 class BarycenterVarianceScenario(Scenario):

@@ -51,6 +51,7 @@ import numpy as np
 from ...controllers import Barycenter, RigidFormation
 from ..core.batch_scenario import BatchScenario, Layout, batch_norm
 from ..core.config import GroundConfig
+from ..core.fields import integer, point, positive, real, rule
 from ..core.geometry import line_offsets, norm, obstacle_violation, polygon_offsets
 from ..core.scenario import Scenario
 from ..core.supervisor import LITERAL_SUPERVISOR, ObstacleLevels
@@ -67,6 +68,15 @@ class CircularFormationConfig(GroundConfig):
     """Mission 3 parameters (m, s)."""
 
     VARIANTS = ("switching", "hard")
+    RULES = dict(barycenter=point(), radius=positive(), n_swaps=integer(0),
+                 swap_threshold=positive(), safe_distance=positive(),
+                 ball_safe_distance=positive(), gain_obstacle=positive(),
+                 gain_barycenter=positive(), gain_formation=positive(), ball_speed=real(0.0),
+                 ball_push_duration=real(0.0),
+                 start_line=rule("((x, y) m, spacing m > 0), finite",
+                                 lambda v: isinstance(v, (tuple, list)) and len(v) == 2
+                                 and point()(v[0]) is None and positive()(v[1]) is None),
+                 success_formation=positive())
     n_robots: int = 6
     duration: float = 100.0
     barycenter: tuple = (1.10, 1.10)  # m

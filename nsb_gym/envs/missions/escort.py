@@ -42,6 +42,7 @@ import numpy as np
 from ...controllers import Barycenter, Circle, Perimeter
 from ..core.batch_scenario import BatchScenario, Layout, batch_norm
 from ..core.config import GroundConfig
+from ..core.fields import box, integer, optional, point, positive, real, timed
 from ..core.geometry import norm, obstacle_violation, roll_rows, sample_positions
 from ..core.scenario import Scenario
 from ..core.supervisor import ObstacleLevels
@@ -67,6 +68,12 @@ class EscortConfig(GroundConfig):
     """Mission 4 parameters (thesis defaults; m, s)."""
 
     VARIANTS = ("thesis", "static", "hard")
+    RULES = dict(window=positive(), safe_distance=positive(), target_start=point(),
+                 gain_obstacle=positive(), gain_barycenter=positive(), gain_circle=positive(),
+                 gain_perimeter=positive(), lost_robot=integer(0),
+                 loss_time=optional(real(0.0)), return_time=optional(real(0.0)),
+                 return_distance=positive(), pushes=timed(point(), increasing=False),
+                 start_box=box(), success_radius=positive(), success_side=positive())
     n_robots: int = 6
     duration: float = 40.0
     window: float = 0.40  # m, escape window l

@@ -52,6 +52,7 @@ import numpy as np
 from ...controllers import Barycenter, RigidFormation
 from ..core.batch_scenario import BatchScenario, Layout, batch_norm
 from ..core.config import GroundConfig
+from ..core.fields import box, optional, pair, point, positive, real, rule, segments
 from ..core.geometry import line_offsets, norm, obstacle_violation, sample_positions
 from ..core.scenario import Scenario
 from ..core.supervisor import LITERAL_SUPERVISOR, ObstacleLevels
@@ -69,6 +70,14 @@ class RigidFormationConfig(GroundConfig):
     """Mission 2 parameters (thesis defaults; m, rad, s)."""
 
     VARIANTS = ("open", "static_obstacles", "dynamic_obstacle", "hard")
+    RULES = dict(barycenter=point(), line_angle=real(), spacing=positive(),
+                 switch_time=optional(real(0.0)), safe_distance=positive(),
+                 ball_safe_distance=positive(), gain_obstacle=positive(),
+                 gain_barycenter=positive(), gain_formation=positive(), start_box=box(),
+                 segments=segments(), ball_start=point(), ball_velocity=point(),
+                 ball_push_time=rule("(start s, end s) with 0 <= start <= end, finite",
+                                     lambda v: pair(real(0.0))(v) is None and v[0] <= v[1]),
+                 success_barycenter=positive(), success_formation=positive())
     n_robots: int = 5
     duration: float = 100.0
     barycenter: tuple = (0.60, 0.70)  # m
