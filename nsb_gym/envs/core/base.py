@@ -15,9 +15,20 @@ from .config import config_from_kwargs
 from .observe import build_observations, obs_size
 from .sim import MissionSim
 
-__all__ = ["MissionEnvCore", "RENDER_MODES"]
+__all__ = ["MissionEnvCore", "RENDER_MODES", "as_real_array"]
 
 RENDER_MODES = ("human", "rgb_array")
+
+
+def as_real_array(a, name) -> np.ndarray:
+    """``a`` as a float64 array, refusing what NumPy would convert with a loss or an obscure
+    error (complex numbers, strings, objects, None) with a ``ValueError`` naming ``name``."""
+    if a is None:
+        raise ValueError(f"{name}: expected real numbers, got None")
+    arr = np.asarray(a)
+    if arr.dtype.kind not in "biuf":
+        raise ValueError(f"{name}: expected real numbers, got dtype {arr.dtype} ({a!r:.60})")
+    return arr.astype(np.float64, copy=False)
 
 
 def _rebuild(cls, kwargs):
@@ -101,8 +112,12 @@ class MissionEnvCore:
             "n_active": int(self.sim.alive.sum()),
         }
 
+    def _check_started(self, what="step()"):
+        if self.sim.world is None:
+            raise RuntimeError(f"{what} called before reset()")
+
     def _check_action_matrix(self, a, name="action") -> np.ndarray:
-        a = np.asarray(a, dtype=np.float64)
+        a = as_real_array(a, name)
         if a.shape != (self.n_robots, 2):
             if a.shape == (2 * self.n_robots,):
                 a = a.reshape(self.n_robots, 2)

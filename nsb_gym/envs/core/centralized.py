@@ -37,7 +37,12 @@ class CentralizedEnv(MissionEnvCore, gym.Env):
         return self._obs_matrix().reshape(-1), self._info()
 
     def step(self, action):
-        """Apply the stacked planar references of all robots."""
+        """Apply the stacked planar references of all robots. Stepping before :meth:`reset`, or
+        after the episode was truncated, raises ``RuntimeError`` (call reset())."""
+        self._check_started()
+        if self.sim.truncated:
+            raise RuntimeError(f"step() after the episode ended (truncated at duration = "
+                               f"{self.config.duration} s): call reset()")
         a = self._check_action_matrix(action)
         metrics = self.sim.step(a)
         obs = self._obs_matrix().reshape(-1)
@@ -48,4 +53,5 @@ class CentralizedEnv(MissionEnvCore, gym.Env):
 
     def expert_action(self, method: str = "nsb") -> np.ndarray:
         """Expert action (2 n,) float32 of ``method`` ("nsb", "layered", "motor_schema")."""
+        self._check_started("expert_action()")
         return self.sim.expert_actions(method).reshape(-1).astype(np.float32)

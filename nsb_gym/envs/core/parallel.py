@@ -19,7 +19,7 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
-from .base import RENDER_MODES, MissionEnvCore
+from .base import RENDER_MODES, MissionEnvCore, as_real_array
 
 __all__ = ["NSBParallelEnv"]
 
@@ -85,6 +85,9 @@ class NSBParallelEnv(MissionEnvCore, ParallelEnv):
     def _action_matrix(self, actions) -> np.ndarray:
         """The (n_robots, 2) float64 reference matrix of an action dict (zeros for missing agents);
         unknown or inactive agents, wrong shapes and NaN raise ``ValueError``."""
+        if not isinstance(actions, dict):
+            raise ValueError(f"actions: expected a dict agent -> action (2,), got "
+                             f"{type(actions).__name__}")
         a = np.zeros((self.n_robots, 2))
         if not actions:
             return a
@@ -94,7 +97,10 @@ class NSBParallelEnv(MissionEnvCore, ParallelEnv):
                 rows = self._agent_rows  # every live agent, in order (the usual dict)
             else:
                 rows = [index[agent] for agent in actions if agent in live]
-            x = np.asarray(list(actions.values()), dtype=np.float64)
+            x = np.asarray(list(actions.values()))
+            if x.dtype.kind not in "biuf":
+                raise TypeError  # complex, strings, objects: reported agent by agent below
+            x = x.astype(np.float64)
         except Exception:  # reported agent by agent below
             rows, x = None, None
         # one vectorised check of the common case; any problem is reported agent by agent
@@ -106,7 +112,7 @@ class NSBParallelEnv(MissionEnvCore, ParallelEnv):
             i = index.get(agent)
             if i is None or agent not in live:
                 raise ValueError(f"actions: unknown or inactive agent {agent!r}; live agents: {self.agents}")
-            x = np.asarray(act, dtype=np.float64)
+            x = as_real_array(act, f"actions[{agent!r}]")
             if x.shape != (2,):
                 raise ValueError(f"actions[{agent!r}]: expected shape (2,), got {x.shape}")
             if not np.isfinite(x).all():
@@ -159,6 +165,7 @@ class NSBParallelEnv(MissionEnvCore, ParallelEnv):
     def expert_actions(self, method: str = "nsb") -> dict:
         """Expert action of every live agent: ``method`` in "nsb", "layered", "motor_schema",
         from the measured positions with the mission's priorities and supervisor."""
+        self._check_started("expert_actions()")
         a = self.sim.expert_actions(method).astype(np.float32)
         if self.agents == self.possible_agents:
             return dict(zip(self.agents, a))

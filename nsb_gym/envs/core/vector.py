@@ -34,7 +34,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from .base import RENDER_MODES
+from .base import RENDER_MODES, as_real_array
 from .batch_sim import BatchSim
 from .config import config_from_kwargs
 from .observe import build_observations_batch, obs_size
@@ -139,7 +139,7 @@ class NSBVectorEnv(VectorEnv):
         return self._obs(), self._info()
 
     def _check_actions(self, actions) -> np.ndarray:
-        a = np.asarray(actions, dtype=np.float64)
+        a = as_real_array(actions, "actions")
         B, n = self.num_envs, self.n_robots
         if a.shape != (B, 2 * n):
             if a.shape == (B, n, 2):
@@ -198,6 +198,8 @@ class NSBVectorEnv(VectorEnv):
 
     def expert_action(self, method: str = "nsb") -> np.ndarray:
         """Expert actions (B, 2 n) float32 of ``method`` ("nsb", "layered", "motor_schema")."""
+        if not self._started:
+            raise RuntimeError("expert_action() called before reset()")
         return self.sim.expert_actions(method).reshape(self.num_envs, -1).astype(np.float32)
 
     # ------------------------------------------------------------------ pieces

@@ -1,0 +1,63 @@
+"""API misuse gets a clear error (issue 11, item 3), for the Gymnasium, PettingZoo and native
+batched envs of every mission."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import nsb_gym  # noqa: F401
+from nsb_gym.envs.registry import MISSIONS, load
+
+
+@pytest.mark.parametrize("mission", list(MISSIONS))
+def test_gymnasium_env_misuse(mission):
+    env = load(mission).GymEnv(duration=0.3)
+    n = env.n_robots
+    with pytest.raises(RuntimeError, match=r"step\(\) called before reset\(\)"):
+        env.step(np.zeros(2 * n))
+    with pytest.raises(RuntimeError, match=r"expert_action\(\) called before reset\(\)"):
+        env.expert_action()
+    env.reset(seed=0)
+    for bad, match in ((np.zeros(2 * n, complex), "real numbers"), (["a"] * (2 * n), "real numbers"),
+                       (None, "real numbers"), (np.zeros(2 * n + 1), "shape"),
+                       (np.full(2 * n, np.nan), "NaN or inf")):
+        with pytest.raises(ValueError, match=match):
+            env.step(bad)
+    for _ in range(3):
+        _, _, _, trunc, _ = env.step(np.zeros(2 * n))
+    assert trunc
+    with pytest.raises(RuntimeError, match="after the episode ended"):
+        env.step(np.zeros(2 * n))
+    env.reset(seed=1)
+    env.step(np.zeros(2 * n))  # a reset starts a new episode
+
+
+@pytest.mark.parametrize("mission", list(MISSIONS))
+def test_pettingzoo_env_misuse(mission):
+    env = load(mission).parallel_env()
+    with pytest.raises(RuntimeError, match=r"expert_actions\(\) called before reset\(\)"):
+        env.expert_actions()
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step({})
+    env.reset(seed=0)
+    n = env.n_robots
+    for bad in (None, np.zeros((n, 2)), [np.zeros(2)] * n):
+        with pytest.raises(ValueError, match="expected a dict agent -> action"):
+            env.step(bad)
+    a = {ag: np.zeros(2) for ag in env.agents}
+    a[env.agents[0]] = np.array([1 + 1j, 0])
+    with pytest.raises(ValueError, match=r"actions\['robot_0'\]: expected real numbers"):
+        env.step(a)
+    env.step({})  # missing agents get a zero reference (documented)
+
+
+@pytest.mark.parametrize("mission", list(MISSIONS))
+def test_vector_env_misuse(mission):
+    venv = load(mission).VectorEnv(num_envs=2)
+    with pytest.raises(RuntimeError, match=r"expert_action\(\) called before reset\(\)"):
+        venv.expert_action()
+    venv.reset(seed=0)
+    with pytest.raises(ValueError, match="real numbers"):
+        venv.step(np.zeros(venv.action_space.shape, complex))
