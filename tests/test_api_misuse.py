@@ -3,7 +3,6 @@ batched envs of every mission."""
 
 from __future__ import annotations
 
-import gymnasium as gym
 import numpy as np
 import pytest
 
