@@ -60,3 +60,24 @@ def test_vector_env_misuse(mission):
     venv.reset(seed=0)
     with pytest.raises(ValueError, match="real numbers"):
         venv.step(np.zeros(venv.action_space.shape, complex))
+
+
+@pytest.mark.parametrize("n", [2, 10, 50])
+@pytest.mark.parametrize("mission", list(MISSIONS))
+def test_every_robot_starts_inside_the_arena_or_a_clear_error(mission, n):
+    """Issue 11, item 7: no robot starts outside the walls (circular formation put 1 of 10 and
+    41 of 50 there), in the single and the batched env."""
+    mod = load(mission)
+    for make in (lambda: mod.GymEnv(n_robots=n), lambda: mod.VectorEnv(num_envs=2, n_robots=n)):
+        env = make()
+        try:
+            env.reset(seed=0)
+        except ValueError as e:
+            assert "enlarge the arena" in str(e)
+            continue
+        cfg = env.unwrapped.config
+        x0, y0, x1, y1 = env.unwrapped.scenario.arena()
+        p = np.asarray(env.unwrapped.sim.true_positions).reshape(-1, 2)
+        m = cfg.robot_radius
+        assert ((p[:, 0] > x0 + m) & (p[:, 0] < x1 - m) & (p[:, 1] > y0 + m)
+                & (p[:, 1] < y1 - m)).all()

@@ -32,6 +32,7 @@ import numpy as np
 from ...controllers import METHODS, combine
 from .batch_world import BatchWorld
 from .embodiment import make_embodiment
+from .geometry import check_inside
 
 __all__ = ["BatchSim", "BatchSnapshot", "BatchMetrics"]
 
@@ -139,6 +140,7 @@ class BatchSim:
         ball = np.zeros((B, 2)) if self.layout.ball is not None else None
         for b in idx:
             p, h, q = self.scenario.initial_state(self.rngs[b])
+            check_inside(p, self.layout.arena, self.cfg.robot_radius)
             pos[b], head[b] = p, h
             if ball is not None:
                 ball[b] = q

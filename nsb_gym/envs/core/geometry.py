@@ -8,7 +8,7 @@ from ...controllers.obstacle import KIND_ROBOT
 from ...controllers.tasks import _cycled as roll_rows  # np.roll(a, +-1, axis=0), cheaper
 
 __all__ = ["sample_positions", "line_offsets", "polygon_offsets", "obstacle_violation", "norm",
-           "roll_rows"]
+           "roll_rows", "check_inside"]
 
 
 def norm(x: np.ndarray) -> float:
@@ -62,3 +62,17 @@ def obstacle_violation(task, p) -> float:
         gap = np.where(c.kind == KIND_ROBOT, task.robot_safe_distance, task.safe_distance) - c.dist
     # the largest finite gap, at least 0 (fmax skips NaN; no obstacle is a gap of -inf)
     return float(np.fmax.reduce(gap, initial=0.0))
+
+
+def check_inside(positions, arena, radius: float, what: str = "robots") -> None:
+    """Raise a clear ``ValueError`` if a disc of ``radius`` m at one of ``positions`` (k, 2) m
+    does not lie inside the walls of ``arena = (xmin, ymin, xmax, ymax)`` (their faces are 1 cm
+    inside the rectangle)."""
+    p = np.asarray(positions, float).reshape(-1, 2)
+    x0, y0, x1, y1 = arena
+    m = radius + 0.01
+    out = (p[:, 0] < x0 + m) | (p[:, 0] > x1 - m) | (p[:, 1] < y0 + m) | (p[:, 1] > y1 - m)
+    if out.any():
+        raise ValueError(f"{what}: {int(out.sum())} of {p.shape[0]} start outside the arena "
+                         f"{tuple(arena)} (first at {p[out][0].round(3).tolist()}): enlarge the "
+                         f"arena or use fewer robots")

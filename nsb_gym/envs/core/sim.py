@@ -29,6 +29,7 @@ from ...controllers import METHODS, combine
 from ...controllers.obstacle import _DENSE_ROBOTS_MAX as _DENSE_MAX
 from ...controllers.obstacle import closest_obstacles
 from ...controllers.unicycle import point_offset_control, quantize, saturate_unicycle
+from .geometry import check_inside
 from .observe import kd_neighbours, pair_sq_distances
 from .scenario import Snapshot, StepMetrics
 from .world import World
@@ -74,6 +75,7 @@ class MissionSim:
         self.segments, self.segment_radius = np.zeros((0, 2, 2)), 0.005
         self.ball_script = None  # callable t -> (2,) ball velocity, or None
         pos, head = self.scenario.build(self, rng)
+        check_inside(pos, self.scenario.arena(), cfg.robot_radius)
         self.world.add_robots(pos, head)
         self.time, self.steps = 0.0, 0
         self.cmd_v = np.zeros(self.n)
