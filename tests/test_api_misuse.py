@@ -81,3 +81,25 @@ def test_every_robot_starts_inside_the_arena_or_a_clear_error(mission, n):
         m = cfg.robot_radius
         assert ((p[:, 0] > x0 + m) & (p[:, 0] < x1 - m) & (p[:, 1] > y0 + m)
                 & (p[:, 1] < y1 - m)).all()
+
+
+@pytest.mark.parametrize("batched", [False, True])
+def test_an_overflowing_composition_raises(batched):
+    """Issue 11, item 8: coordinates of 1e160 overflow float64 products; compose and motor
+    schema raise a clear InvalidInput instead of returning non-finite velocities."""
+    from nsb_gym.controllers import (
+        AxisVariance,
+        Barycenter,
+        InvalidInput,
+        ObstacleAvoidance,
+        compose,
+        motor_schema,
+    )
+
+    p = np.random.default_rng(0).uniform(0, 1, (6, 2)) * 1e160
+    p = p[None] if batched else p
+    stack = [(ObstacleAvoidance(), None), (Barycenter(), [0, 0]), (AxisVariance(), [1, 1])]
+    with np.errstate(all="ignore"):
+        for f in (compose, motor_schema):
+            with pytest.raises(InvalidInput, match="overflowed"):
+                f(p, stack)

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._validate import as_alive, as_batch_positions, as_positions, single_only
+from ._validate import _all_finite, as_alive, as_batch_positions, as_positions, single_only
 from .errors import InvalidInput
 from .tasks import Task, _bf, _bz, _zdot
 
@@ -111,6 +111,17 @@ def _saturate_b(v, max_speed, mode, alive):
     factor = np.divide(float(vmax), peak, out=np.ones_like(peak), where=peak > vmax)
     out = z * factor[:, None]
     return _bf(out if full else np.where(alive, out, z))
+
+
+def _finite(v, p):
+    """``v``, or :class:`InvalidInput` if it is not finite: with finite inputs that is an
+    overflow (positions or desired values too large for float64 arithmetic)."""
+    if not _all_finite(np.asarray(v)):
+        scale = float(np.abs(np.asarray(p, dtype=np.float64)).max(initial=0.0))
+        raise InvalidInput(f"p: the composition overflowed (largest |coordinate| {scale:.3g} m); "
+                           f"positions and desired values must be small enough for float64 "
+                           f"products (rescale the problem)")
+    return v
 
 
 def _levels(stack):
@@ -241,7 +252,7 @@ def compose(p, stack, *, alive=None, _states=None) -> np.ndarray:
     batch, the batched states).
     """
     if np.ndim(p) == 3:
-        return _compose_b(*_batch_inputs(p, alive), _levels(stack), _states)
+        return _finite(_compose_b(*_batch_inputs(p, alive), _levels(stack), _states), p)
     single_only(alive)
     p = as_positions(p)
     levels = _levels(stack)
@@ -251,7 +262,7 @@ def compose(p, stack, *, alive=None, _states=None) -> np.ndarray:
         state, sd = _level_state(task, p, shared, sd, v, _states)
         vi = task._velocity(state, sd, sdd)[0]
         v = vi if v is None else vi + task._null(state, v)
-    return v
+    return _finite(v, p)
 
 
 def compose_terms(p, stack, *, alive=None) -> ComposeTerms:
@@ -262,7 +273,9 @@ def compose_terms(p, stack, *, alive=None) -> ComposeTerms:
     with ``alive`` gives batched terms (a leading B axis on every array).
     """
     if np.ndim(p) == 3:
-        return _compose_terms_b(*_batch_inputs(p, alive), _levels(stack))
+        terms = _compose_terms_b(*_batch_inputs(p, alive), _levels(stack))
+        _finite(terms.velocity, p)
+        return terms
     single_only(alive)
     p = as_positions(p)
     levels = _levels(stack)
@@ -282,7 +295,7 @@ def compose_terms(p, stack, *, alive=None) -> ComposeTerms:
             c = levels[j][0]._null(own[j][0], c)
         terms.append(LevelTerm(task, sig, e, vi, c))
     total = np.sum([t.contribution for t in terms], axis=0)
-    return ComposeTerms(total, tuple(terms))
+    return ComposeTerms(_finite(total, p), tuple(terms))
 
 
 def layered(p, stack, tolerance: float = 1e-3, *, alive=None, _states=None) -> np.ndarray:
@@ -294,7 +307,7 @@ def layered(p, stack, tolerance: float = 1e-3, *, alive=None, _states=None) -> n
     task get zero velocity. A batch ``p`` (B, n, 2) with ``alive`` decides per env and vehicle.
     """
     if np.ndim(p) == 3:
-        return _layered_b(*_batch_inputs(p, alive), _levels(stack), tolerance, _states)
+        return _finite(_layered_b(*_batch_inputs(p, alive), _levels(stack), tolerance, _states), p)
     single_only(alive)
     p = as_positions(p)
     n = p.shape[0]
@@ -309,7 +322,7 @@ def layered(p, stack, tolerance: float = 1e-3, *, alive=None, _states=None) -> n
         free &= ~take
         if not free.any():
             break
-    return v
+    return _finite(v, p)
 
 
 def motor_schema(p, stack, weights=None, max_speed=None, *, alive=None,
@@ -335,13 +348,13 @@ def motor_schema(p, stack, weights=None, max_speed=None, *, alive=None,
         for wi, (task, sd, sdd) in zip(w, levels, strict=True):
             st, sd = _level_state_b(task, p, alive, shared, sd, None, _states)
             v += wi * task._velocity_b(st, sd, sdd)[0]
-        return saturate(v, max_speed, alive=alive)
+        return _finite(saturate(v, max_speed, alive=alive), p)
     v = np.zeros_like(p)
     shared = {}
     for wi, (task, sd, sdd) in zip(w, levels):
         st, sd = _level_state(task, p, shared, sd, None, _states)
         v += wi * task._velocity(st, sd, sdd)[0]
-    return saturate(v, max_speed)
+    return _finite(saturate(v, max_speed), p)
 
 
 def combine(p, stack, method: str = "nsb", *, alive=None, **kwargs) -> np.ndarray:
