@@ -160,15 +160,23 @@ def test_render_api(name):
         m.parallel_env(render_mode=render_mode, duration=2.0)))
 
 
-def test_parallel_api_remove_failed_through_the_loss():
-    # remove_failed: the lost agent terminates at 13 s; the episode is truncated before its return
+@pytest.mark.parametrize("duration", [15.0, 18.0, 25.0])
+def test_parallel_api_remove_failed_through_the_loss(duration):
+    """remove_failed: the lost agent terminates at 13 s; the robot that comes back at 17 s is a
+    new agent, robot_0_r1 (PettingZoo forbids reviving a terminated agent). Both PettingZoo API
+    tests pass through the loss and the return (issue 11, item 6)."""
     m = _module("escort")
+    assert "robot_0_r1" in m.parallel_env(remove_failed=True).possible_agents
     with warnings.catch_warnings(record=True) as rec:
         warnings.simplefilter("always")
-        parallel_api_test(m.parallel_env(remove_failed=True, duration=15.0), num_cycles=200)
-        api_test(m.env(remove_failed=True, duration=15.0), num_cycles=200)
-    # by design the lost agent's last observation is all zeros (alive flag 0)
-    left = [w for w in _unexpected(rec) if w != "Observation numpy array is all zeros."]
+        parallel_api_test(m.parallel_env(remove_failed=True, duration=duration), num_cycles=400)
+        api_test(m.env(remove_failed=True, duration=duration), num_cycles=400)
+    # by design the lost agent's last observation is all zeros (alive flag 0); an episode that
+    # ends before the return never shows robot_0_r1, which PettingZoo's check notes
+    expected = {"Observation numpy array is all zeros."}
+    if duration < 17.0:
+        expected.add("No agents present but not all possible_agents are terminated or truncated")
+    left = [w for w in _unexpected(rec) if w not in expected]
     assert not left, left
 
 
@@ -617,6 +625,8 @@ def test_escort_remove_failed():
     env = _module("escort").parallel_env(variant="thesis", remove_failed=True, duration=20.0)
     lost = env.config.lost_robot
     name = env.possible_agents[lost]
+    back = f"{name}_r1"  # the robot that comes back is a new agent (PettingZoo: no revival)
+    assert env.slot_of[back] == lost and back in env.possible_agents
     obs, _ = env.reset(seed=0)
     events = []
     while env.agents:
@@ -631,9 +641,10 @@ def test_escort_remove_failed():
             assert not trunc[name] and infos[name]["alive"] is False
             assert name not in env.agents and len(env.agents) == env.n_robots - 1
             assert all(not term[a] for a in before if a != name)
-        if name in env.agents and name not in before:
+        if back in env.agents and back not in before:
             events.append(("back", t))
-            assert obs[name][6] == 1.0 and term[name] is False and trunc[name] is False
+            assert obs[back][6] == 1.0 and term[back] is False and trunc[back] is False
+            assert name not in env.agents  # the terminated agent stays terminated
         if not env.alive[lost] and name not in before and env.agents:
             assert name not in env.agents and name not in obs
             with pytest.raises(ValueError, match="inactive"):

@@ -541,11 +541,12 @@ def test_escort_loss_parallel():
 
 
 def test_escort_loss_parallel_remove_failed():
-    # the lost agent leaves (terminated) and rejoins; the wrapper follows the live agent set
-    env = make_par("escort", remove_failed=True, duration=15.0)
+    # the lost agent leaves (terminated) and comes back as a new agent (robot_0_r1); the
+    # wrapper follows the live agent set, through the loss and the return
+    env = make_par("escort", remove_failed=True, duration=18.0)
     with warnings.catch_warnings(record=True) as rec:
         warnings.simplefilter("always")
-        parallel_api_test(env, num_cycles=200)  # up to 15 s: PettingZoo forbids revival
+        parallel_api_test(env, num_cycles=400)
     assert not [str(w.message) for w in rec]
     env = make_par("escort", remove_failed=True, duration=18.0)
     rng = np.random.default_rng(8)

@@ -255,7 +255,8 @@ class ResidualNSBParallel(BaseParallelWrapper):
         self.core = ResidualCore(env.unwrapped, **_core_kwargs(scale, project, levels, saturation,
                                                                 expert_method))
         self.expert_in_obs = bool(expert_in_obs)
-        self._index = {a: i for i, a in enumerate(env.possible_agents)}
+        self._index = dict(getattr(env.unwrapped, "slot_of", None)
+                           or {a: i for i, a in enumerate(env.possible_agents)})
         self._obs_spaces = {}
         for a in env.possible_agents:
             inner = env.observation_space(a)

@@ -8,7 +8,9 @@
 * ``state()``: every agent's observation, concatenated in agent order.
 * Lost robots (escort): by default an agent keeps its slot (``alive`` flag 0 in its observation,
   its actions ignored), so the agent set is fixed; ``remove_failed=True`` terminates the agent at
-  the loss and re-adds it when the robot returns.
+  the loss, and a robot that comes back is a **new agent**, ``robot_i_r1`` (PettingZoo never
+  revives a terminated agent); ``possible_agents`` lists those names (the scenario's
+  ``returns()``), and ``slot_of`` maps every name to its robot slot.
 * Truncation when ``duration`` simulated seconds have elapsed; missions never terminate early.
 """
 
@@ -33,8 +35,17 @@ class NSBParallelEnv(MissionEnvCore, ParallelEnv):
         self._init_core(render_mode, kwargs)
         self.metadata = dict(type(self).metadata, name=f"{self.scenario.name}_v0",
                              render_fps=round(1.0 / self.config.dt))
-        self.possible_agents = [f"robot_{i}" for i in range(self.n_robots)]
-        self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        # one agent per robot slot; with remove_failed, a robot that comes back after a loss is
+        # a new agent (PettingZoo never revives a terminated one): robot_i, then robot_i_r1, ...
+        self._robots = [f"robot_{i}" for i in range(self.n_robots)]
+        returns = self.scenario.returns() if self.config.remove_failed else {}
+        self._names = [[a] + [f"{a}_r{k}" for k in range(1, returns.get(i, 0) + 1)]
+                       for i, a in enumerate(self._robots)]
+        self.possible_agents = self._robots + [a for names in self._names for a in names[1:]]
+        #: agent name -> its robot slot (the row of obs, actions and ``alive``)
+        self.slot_of = {a: i for i, names in enumerate(self._names) for a in names}
+        self._index = self.slot_of
+        self._life = np.zeros(self.n_robots, dtype=np.intp)  # returns so far, per slot
         self._set_agents([])
         obs_space = spaces.Box(-np.inf, np.inf, (self.obs_dim,), np.float32)
         act_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
@@ -56,6 +67,7 @@ class NSBParallelEnv(MissionEnvCore, ParallelEnv):
         if seed is not None or self._np_random_core is None:
             self._np_random_core, _ = seeding.np_random(seed)
         self.sim.reset(self._np_random_core)
+        self._life[:] = 0
         self._set_agents(self._live_agents())
         self._obs = self._obs_matrix()
         info = self._info()
@@ -66,18 +78,18 @@ class NSBParallelEnv(MissionEnvCore, ParallelEnv):
         self.agents = agents
         self._agent_set = frozenset(agents)
         # their robots' rows, as a slice when every agent is live
-        self._agent_rows = slice(None) if agents == self.possible_agents else \
+        self._agent_rows = slice(None) if agents == self._robots else \
             np.array([self._index[a] for a in agents], dtype=np.intp)
 
     def _live_agents(self):
         if self.config.remove_failed:
-            return [a for i, a in enumerate(self.possible_agents) if self.sim.alive[i]]
-        return list(self.possible_agents)
+            return [self._names[i][self._life[i]] for i in np.flatnonzero(self.sim.alive)]
+        return list(self._robots)
 
     def _obs_dict(self, agents=None):
         """Agent -> its observation row, each an independent array (rows of one fresh copy)."""
         agents = self.agents if agents is None else agents
-        if agents == self.possible_agents:
+        if agents == self._robots:
             return dict(zip(agents, self._obs.copy()))
         rows = self._obs[[self._index[a] for a in agents]]
         return dict(zip(agents, rows))
@@ -126,6 +138,7 @@ class NSBParallelEnv(MissionEnvCore, ParallelEnv):
             raise RuntimeError("step() called with no live agents: call reset() first")
         a = self._action_matrix(actions)
         before = self.agents
+        was_alive = self.sim.alive.copy()
         metrics = self.sim.step(a)
         reward = self.scenario.reward(metrics)
         self._obs = self._obs_matrix()
@@ -134,11 +147,16 @@ class NSBParallelEnv(MissionEnvCore, ParallelEnv):
         alive = self.sim.alive.tolist()
         index = self._index
         if self.config.remove_failed:
-            live = set(self._live_agents())
-            # agents that (re)joined this step (a robot back in the arena) get entries too, so
-            # the next actions can be computed from obs[agent] for every agent in self.agents
-            joined = [] if truncated else [ag for ag in self.possible_agents
-                                           if ag in live and ag not in self._agent_set]
+            for i in np.flatnonzero(self.sim.alive & ~was_alive):  # a robot back: a new agent
+                if self._life[i] + 1 >= len(self._names[i]):
+                    raise RuntimeError(f"robot {i} came back more often than the scenario's "
+                                       f"returns() declares ({len(self._names[i]) - 1})")
+                self._life[i] += 1
+            live_list = self._live_agents()
+            live = set(live_list)
+            # agents that joined this step (a robot back in the arena) get entries too, so the
+            # next actions can be computed from obs[agent] for every agent in self.agents
+            joined = [] if truncated else [ag for ag in live_list if ag not in self._agent_set]
             report = before + joined
             terms = {ag: ag not in live for ag in report}
         else:
@@ -153,7 +171,7 @@ class NSBParallelEnv(MissionEnvCore, ParallelEnv):
         if truncated:
             self._set_agents([])
         elif self.config.remove_failed:
-            self._set_agents([ag for ag in self.possible_agents if ag in live])
+            self._set_agents(live_list)
         if self.render_mode == "human":
             self.render()
         return obs, rewards, terms, truncs, infos
@@ -167,6 +185,6 @@ class NSBParallelEnv(MissionEnvCore, ParallelEnv):
         from the measured positions with the mission's priorities and supervisor."""
         self._check_started("expert_actions()")
         a = self.sim.expert_actions(method).astype(np.float32)
-        if self.agents == self.possible_agents:
+        if self.agents == self._robots:
             return dict(zip(self.agents, a))
         return {ag: a[self._index[ag]] for ag in self.agents}

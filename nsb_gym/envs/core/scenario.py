@@ -146,6 +146,11 @@ class Scenario(ABC):
         """Walls (xmin, ymin, xmax, ymax) m; default: the config's ``arena``."""
         return self.cfg.arena
 
+    def returns(self) -> dict:
+        """How many times each robot slot can come back after a loss in one episode, {slot:
+        count} (PettingZoo's ``remove_failed`` names each return as a new agent); default none."""
+        return {}
+
     def draw_extras(self) -> dict:
         """Geometry for the renderer: {'target': (2,), 'slots': (n, 2), 'circle': (c, r)}."""
         return {}

@@ -155,6 +155,12 @@ class EscortScenario(Scenario):
         if changed:
             sim.refresh()
 
+    def returns(self):
+        """The lost robot comes back once (if the variant has a loss and a return)."""
+        cfg = self.cfg
+        return {cfg.lost_robot: 1} if cfg.loss_time is not None and cfg.return_time is not None \
+            else {}
+
     def radius(self, n_active: int) -> float:
         """Desired circle radius for ``n_active`` robots (4.22)."""
         return escort_radius(self.cfg.window, max(n_active, 2))
