@@ -19,7 +19,9 @@ Variants
     at t = 17 s it is put back 0.8 m from the target, and at t = 23 s and 28 s the target is pushed
     (0.20 m/s and 0.18 m/s, then it rolls to rest). ``"static"``: no events.
     ``"hard"``: "thesis" with the realism options of :data:`REALISM_HARD`.
-    A lost robot keeps its agent (``alive`` = 0, actions ignored) unless ``remove_failed=True``.
+    A lost robot keeps its agent (``alive`` = 0, actions ignored) unless ``remove_failed=True``:
+    then its agent terminates at the loss and the robot that comes back is a new agent,
+    ``robot_<i>_r1`` (PettingZoo never revives a terminated agent).
 
 Agent features (entries 7-12): barycenter error (2, m), the agent's circle error r - |p_i - c|
 (1, m), the perimeter error n l - sigma_p (1, m), and the agent's two polygon sides minus l (2, m):
