@@ -747,7 +747,21 @@ class AxisVariance(Task):
         return _bf(vz - _scale_parts(d, (k * jx) * s.invx, (k * jy) * s.invy))
 
 
-class RigidFormation(Task):
+class _TwoRowsPerRobot:
+    """Batched row slots of the tasks with two rows per robot (rigid formation, move to goal):
+    slot i holds robot i's two rows, missing when it is dead."""
+
+    def _prepare_b(self, p, alive, shared):
+        return _batch(p, alive, shared)
+
+    def _m_b(self, s):
+        return 2 * s.n
+
+    def _rows_b(self, s):
+        return s.rows_robot(2)
+
+
+class RigidFormation(_TwoRowsPerRobot, Task):
     r"""Rigid formation relative to the barycenter (4.1.4): :math:`\sigma_f = [p_i - \bar p]_i \in R^{2n}`.
 
     :math:`J_f = (I_n - \frac1n 1 1^T) \otimes I_2` (4.11-4.12) is symmetric and idempotent, so
@@ -784,16 +798,6 @@ class RigidFormation(Task):
         """The common translations, (2n, 2) orthonormal: N(J_f) = span(1 (x) I_2) / sqrt(n)."""
         n = as_positions(p).shape[0]
         return np.tile(np.eye(2), (n, 1)) / np.sqrt(n)
-
-    # batches: slot i holds robot i's two rows (missing when it is dead)
-    def _prepare_b(self, p, alive, shared):
-        return _batch(p, alive, shared)
-
-    def _m_b(self, s):
-        return 2 * s.n
-
-    def _rows_b(self, s):
-        return s.rows_robot(2)
 
     def _value_b(self, s):
         return s.d.view(np.float64).reshape(s.B, 2 * s.n).copy()
@@ -1081,7 +1085,7 @@ class Perimeter(Task):
         return _bf(vz - s.row * (jv * s.inv)[:, None])
 
 
-class MoveToGoal(Task):
+class MoveToGoal(_TwoRowsPerRobot, Task):
     r"""Move to goal (3.4.2): :math:`\sigma = p`, :math:`J = I`, so :math:`v = \dot p_d + \Lambda(p_d - p)`.
 
     Written for the single robot of chapter 3 (n = 1, value (2,)); for n robots it is the stacked
@@ -1116,16 +1120,6 @@ class MoveToGoal(Task):
 
     def _active_vehicles(self, p, e, tolerance):
         return np.linalg.norm(e.reshape(-1, 2), axis=1) > tolerance
-
-    # batches: slot i holds robot i's two rows (missing when it is dead)
-    def _prepare_b(self, p, alive, shared):
-        return _batch(p, alive, shared)
-
-    def _m_b(self, s):
-        return 2 * s.n
-
-    def _rows_b(self, s):
-        return s.rows_robot(2)
 
     def _value_b(self, s):
         return s.masked(s.z).view(np.float64).reshape(s.B, 2 * s.n).copy()
