@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ...controllers.obstacle import KIND_ROBOT
+from .scenario import per_snapshot
 
 __all__ = ["BatchScenario", "Layout", "batch_norm"]
 
@@ -90,20 +91,7 @@ class BatchScenario(ABC):
         self._memo = []  # [(snapshot, {key: value})] of the two latest snapshots
 
     # plumbing ------------------------------------------------------------------------------
-    def per_snapshot(self, snap, compute, *state):
-        """``compute(snap)``, evaluated once per snapshot and value of ``state`` (mission state
-        it also reads); the measured and the true snapshot are both kept. The value is shared:
-        callers must not modify it."""
-        for s, cache in self._memo:
-            if s is snap:
-                break
-        else:
-            cache = {}
-            self._memo = [(snap, cache)] + self._memo[:1]
-        key = (compute.__name__, state)
-        if key not in cache:
-            cache[key] = compute(snap)
-        return cache[key]
+    per_snapshot = per_snapshot  # the single scenario's memo (scenario.per_snapshot)
 
     def obstacle_violation(self, snap) -> np.ndarray:
         """(B,) largest intrusion ``max(0, d - |p_i - p_o|)`` m into the safe distance of the

@@ -71,6 +71,23 @@ class StepMetrics:
     success: bool
 
 
+def per_snapshot(self, snap, compute, *state):
+    """``compute(snap)``, evaluated once per snapshot and value of ``state`` (the mission state
+    it also reads, e.g. the swap count). The hooks of one step share it: the measured and the
+    true snapshot (the same object without noise) are both kept in ``self._memo``. The value is
+    shared, so callers must not modify it. (The method of both scenario bases.)"""
+    for s, cache in self._memo:
+        if s is snap:
+            break
+    else:
+        cache = {}
+        self._memo = [(snap, cache)] + self._memo[:1]
+    key = (compute.__name__, state)
+    if key not in cache:
+        cache[key] = compute(snap)
+    return cache[key]
+
+
 class Scenario(ABC):
     """Base class of a mission; see the module docstring for the hooks."""
 
@@ -85,21 +102,7 @@ class Scenario(ABC):
         self.cfg = cfg
         self._memo = []  # [(snapshot, {key: value})] of the two latest snapshots
 
-    def per_snapshot(self, snap: Snapshot, compute, *state):
-        """``compute(snap)``, evaluated once per snapshot and value of ``state`` (the mission
-        state it also reads, e.g. the swap count). The hooks of one step share it: the measured
-        and the true snapshot (the same object without noise) are both kept. The value is shared,
-        so callers must not modify it."""
-        for s, cache in self._memo:
-            if s is snap:
-                break
-        else:
-            cache = {}
-            self._memo = [(snap, cache)] + self._memo[:1]
-        key = (compute.__name__, state)
-        if key not in cache:
-            cache[key] = compute(snap)
-        return cache[key]
+    per_snapshot = per_snapshot
 
     # hooks ---------------------------------------------------------------------------------
     @abstractmethod
