@@ -75,7 +75,30 @@ def _uniform_factor(e: np.ndarray, d: np.ndarray) -> float:
     return float(np.clip(root.min(initial=np.inf), 0.0, 1.0))
 
 
-class ResidualCore:
+class _ExpertCore:
+    """The options and the cached expert shared by :class:`ResidualCore` and
+    :class:`ResidualBatchCore` (subclasses give ``sim``)."""
+
+    def __init__(self, scale, project, levels, saturation, expert_method):
+        _check_options(scale, project, levels, saturation, expert_method)
+        self.scale = float(scale)
+        self.project = project
+        self.levels = levels
+        self.saturation = saturation
+        self.expert_method = expert_method
+        self._cache_snap = None
+        self._cache_expert = None
+
+    def expert(self) -> np.ndarray:
+        """Expert actions ((B,) n_robots, 2) at the current measured state (cached per state)."""
+        sim = self.sim
+        if self._cache_snap is not sim.snap:
+            self._cache_expert = sim.expert_actions(self.expert_method)
+            self._cache_snap = sim.snap
+        return self._cache_expert
+
+
+class ResidualCore(_ExpertCore):
     """The residual arithmetic shared by both wrappers, over a mission's simulation core.
 
     Args:
@@ -92,28 +115,18 @@ class ResidualCore:
                  expert_method="nsb"):
         if not hasattr(mission, "sim") or not hasattr(mission, "scenario"):
             raise TypeError(f"expected an nsb_gym mission environment, got {type(mission).__name__}")
-        _check_options(scale, project, levels, saturation, expert_method)
         self.mission = mission
-        self.scale = float(scale)
-        self.project = project
-        self.levels = levels
-        self.saturation = saturation
-        self.expert_method = expert_method
-        self._cache_snap = None
-        self._cache_expert = None
+        _ExpertCore.__init__(self, scale, project, levels, saturation, expert_method)
         self.n_broken = 0  # steps (counted by the wrappers' step) on which saturation broke it
 
     @property
     def n_robots(self) -> int:
         return self.mission.n_robots
 
-    def expert(self) -> np.ndarray:
-        """Expert actions (n_robots, 2) at the current measured state (cached per state)."""
-        sim = self.mission.sim
-        if self._cache_snap is not sim.snap:
-            self._cache_expert = sim.expert_actions(self.expert_method)
-            self._cache_snap = sim.snap
-        return self._cache_expert
+    @property
+    def sim(self):
+        """The mission's simulation core."""
+        return self.mission.sim
 
     def _protected(self):
         """(tasks, parts) of the protected levels at the current measured state."""
@@ -370,7 +383,7 @@ def _protected_mask(active: np.ndarray, levels) -> np.ndarray:
     return active & (cum <= levels)
 
 
-class ResidualBatchCore:
+class ResidualBatchCore(_ExpertCore):
     """:class:`ResidualCore` on B environments at once, over a native batched env.
 
     The same arithmetic per env (the expert, ``N_A`` of the protected levels of each env, the
@@ -390,15 +403,8 @@ class ResidualBatchCore:
         if sim is None or not hasattr(venv, "scenario") or not hasattr(sim, "B"):
             raise TypeError(f"expected a native nsb_gym batched env (NSBVectorEnv), got "
                             f"{type(venv).__name__}")
-        _check_options(scale, project, levels, saturation, expert_method)
         self.venv = venv
-        self.scale = float(scale)
-        self.project = project
-        self.levels = levels
-        self.saturation = saturation
-        self.expert_method = expert_method
-        self._cache_snap = None
-        self._cache_expert = None
+        _ExpertCore.__init__(self, scale, project, levels, saturation, expert_method)
 
     @property
     def sim(self):
@@ -415,13 +421,6 @@ class ResidualBatchCore:
         """B, the envs of the batch."""
         return self.sim.B
 
-    def expert(self) -> np.ndarray:
-        """Expert actions (B, n_robots, 2) at the current measured state (cached per state)."""
-        sim = self.sim
-        if self._cache_snap is not sim.snap:
-            self._cache_expert = sim.expert_actions(self.expert_method)
-            self._cache_snap = sim.snap
-        return self._cache_expert
 
     def protected(self):
         """(tasks, parts, mask) at the current measured state, or None.
