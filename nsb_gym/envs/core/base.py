@@ -13,6 +13,7 @@ import numpy as np
 
 from .config import config_from_kwargs
 from .observe import build_observations, obs_size
+from .replay import ReplayCopy
 from .sim import MissionSim
 
 __all__ = ["MissionEnvCore", "RENDER_MODES", "as_real_array"]
@@ -31,11 +32,7 @@ def as_real_array(a, name) -> np.ndarray:
     return arr.astype(np.float64, copy=False)
 
 
-def _rebuild(cls, kwargs):
-    return cls(**kwargs)
-
-
-class MissionEnvCore:
+class MissionEnvCore(ReplayCopy):
     """Config, simulation, observations, info and rendering shared by both adapters."""
 
     scenario_cls = None  # set by each mission's env classes
@@ -53,11 +50,9 @@ class MissionEnvCore:
         self.obs_dim = obs_size(self.config, self.scenario.n_features)
         self._np_random_core = None
 
-    # pickling / deep copy: rebuilt from the config alone (state is not carried over)
-    def __reduce__(self):
-        kw = dataclasses.asdict(self.config)
-        kw["render_mode"] = self.render_mode
-        return (_rebuild, (type(self), kw))
+    # copy / pickle: by replay of the episode (nsb_gym.envs.core.replay)
+    def _init_kwargs(self) -> dict:
+        return dict(dataclasses.asdict(self.config), render_mode=self.render_mode)
 
     # ------------------------------------------------------------------ typed state
     @property

@@ -55,6 +55,8 @@ import numpy as np
 import pymunk
 import pymunk.batch as pb
 
+from .pmbuffer import BatchContactCounter, OwnedBuffer
+
 from .world import (
     _SA0,
     _SP0,
@@ -178,9 +180,10 @@ class BatchWorld:
         self._contacts = np.zeros((B, len(CONTACT_KINDS)), dtype=np.int64)
         self._shape_env: dict[pymunk.Shape, int] = {}
         for col, other in enumerate(_CONTACT_OTHER):
-            self.space.on_collision(ROBOT, other, begin=self._counter(col))
-        self._buf = pb.Buffer()
-        self._vbuf = pb.Buffer()
+            self.space.on_collision(ROBOT, other,
+                                    begin=BatchContactCounter(self._contacts, self._shape_env, col))
+        self._buf = OwnedBuffer()
+        self._vbuf = OwnedBuffer()
         self._dirty = True
 
     @property
@@ -188,12 +191,22 @@ class BatchWorld:
         """(B, 4) int64 contacts begun per env, columns :data:`CONTACT_KINDS` (zero in place)."""
         return self._contacts
 
-    def _counter(self, col):
-        contacts, env_of = self._contacts, self._shape_env
+    # copy / pickle: the Pymunk space is Pymunk's own copy (not bit for bit once bodies touch: see
+    # nsb_gym.envs.core.pmbuffer; the environments copy by replay); the batch buffers are C
+    # memory and are made again
+    def __getstate__(self):
+        d = self.__dict__.copy()
+        d["_buf"] = d["_vbuf"] = None
+        d["_step_recs"], d["_step_bufs"], d["_dirty"] = None, [], True
+        return d
 
-        def begin(arbiter, space, data):
-            contacts[env_of[arbiter.shapes[0]], col] += 1
-        return begin
+    def __setstate__(self, d):
+        self.__dict__.update(d)
+        self._buf, self._vbuf = OwnedBuffer(), OwnedBuffer()
+        # body ids are C addresses: the copy's bodies have new ones
+        self._robot_ids = np.array([body.id for body in self.robots], dtype=np.uintp)
+        if self.balls is not None:
+            self._ball_ids = np.array([body.id for body in self.balls], dtype=np.uintp)
 
     # ------------------------------------------------------------------ checks
     def _check_inside(self, name, pts, pad=0.0):
@@ -459,7 +472,7 @@ class BatchWorld:
         Needed after any change of the set of bodies: Pymunk's record order is its body array's,
         which a removal reshuffles (the last body moves into the freed place).
         """
-        buf = pb.Buffer()
+        buf = OwnedBuffer()
         pb.get_space_bodies(self.space, pb.BodyFields.BODY_ID, buf)
         ids = np.frombuffer(buf.int_buf(), dtype=np.uintp).copy()
         order = np.argsort(ids, kind="stable")
@@ -521,7 +534,7 @@ class BatchWorld:
             recs = self._step_recs = np.zeros((k, self._n_records, _VEL_STRIDE))
             self._step_bufs = []
             for block in recs:
-                buf = pb.Buffer()
+                buf = OwnedBuffer()
                 buf.set_float_buf(block.reshape(-1))
                 self._step_bufs.append(buf)
         return recs, self._step_bufs

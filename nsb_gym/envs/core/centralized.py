@@ -33,6 +33,7 @@ class CentralizedEnv(MissionEnvCore, gym.Env):
     def reset(self, *, seed=None, options=None):
         """Rebuild the world; initial configuration drawn from ``seed``."""
         super().reset(seed=seed)
+        self._record_reset([self.np_random], options)
         self.sim.reset(self.np_random)
         return self._obs_matrix().reshape(-1), self._info()
 
@@ -45,11 +46,18 @@ class CentralizedEnv(MissionEnvCore, gym.Env):
                                f"{self.config.duration} s): call reset()")
         a = self._check_action_matrix(action)
         metrics = self.sim.step(a)
+        self._record_step(a)
         obs = self._obs_matrix().reshape(-1)
         reward = float(self.scenario.reward(metrics))
         if self.render_mode == "human":
             self.render()
         return obs, reward, False, bool(self.sim.truncated), self._info()
+
+    def _replay(self, record) -> None:
+        self._np_random = self._generator(record["rng"][0])
+        self.reset(options=record["options"])
+        for a in record["actions"]:
+            self.step(a.reshape(-1))
 
     def expert_action(self, method: str = "nsb") -> np.ndarray:
         """Expert action (2 n,) float32 of ``method`` ("nsb", "layered", "motor_schema")."""

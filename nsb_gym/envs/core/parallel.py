@@ -66,6 +66,7 @@ class NSBParallelEnv(MissionEnvCore, ParallelEnv):
         """Rebuild the world; initial configuration drawn from ``seed``."""
         if seed is not None or self._np_random_core is None:
             self._np_random_core, _ = seeding.np_random(seed)
+        self._record_reset([self._np_random_core], options)
         self.sim.reset(self._np_random_core)
         self._life[:] = 0
         self._set_agents(self._live_agents())
@@ -140,6 +141,7 @@ class NSBParallelEnv(MissionEnvCore, ParallelEnv):
         before = self.agents
         was_alive = self.sim.alive.copy()
         metrics = self.sim.step(a)
+        self._record_step(a)
         reward = self.scenario.reward(metrics)
         self._obs = self._obs_matrix()
         truncated = bool(self.sim.truncated)
@@ -175,6 +177,12 @@ class NSBParallelEnv(MissionEnvCore, ParallelEnv):
         if self.render_mode == "human":
             self.render()
         return obs, rewards, terms, truncs, infos
+
+    def _replay(self, record) -> None:
+        self._np_random_core = self._generator(record["rng"][0])
+        self.reset(options=record["options"])
+        for a in record["actions"]:
+            self.step({ag: a[self._index[ag]] for ag in self.agents})
 
     def state(self) -> np.ndarray:
         """Global state: all agents' observations concatenated (float32)."""

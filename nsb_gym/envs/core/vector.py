@@ -38,11 +38,12 @@ from .base import RENDER_MODES, as_real_array
 from .batch_sim import BatchSim
 from .config import config_from_kwargs
 from .observe import build_observations_batch, obs_size
+from .replay import ReplayCopy
 
 __all__ = ["NSBVectorEnv"]
 
 
-class NSBVectorEnv(VectorEnv):
+class NSBVectorEnv(ReplayCopy, VectorEnv):
     """B environments of one NSB mission, batched (see the module docstring).
 
     Args:
@@ -133,6 +134,7 @@ class NSBVectorEnv(VectorEnv):
         seeds = self._seeds(seed)
         rngs = [seeding.np_random(s)[0] if (s is not None or not self._started) else r
                 for s, r in zip(seeds, self.sim.rngs)]
+        self._record_reset(rngs, options)
         self.sim.reset(rngs)
         self._started = True
         self._autoreset[:] = False
@@ -162,6 +164,7 @@ class NSBVectorEnv(VectorEnv):
         reset = self._autoreset
         stepping = ~reset
         m = self.sim.step(a, envs=stepping)
+        self._record_step(a)
         if reset.any():
             self.sim.reset(envs=reset)
             m = self.sim.metrics
@@ -175,6 +178,7 @@ class NSBVectorEnv(VectorEnv):
 
     def _step_same(self, a):
         m = self.sim.step(a)
+        self._record_step(a)
         rew = np.asarray(self.scenario.reward(m), dtype=np.float64)
         term = np.asarray(self.scenario.terminated(m), dtype=bool)
         trunc = self.sim.truncated.copy()
@@ -242,10 +246,14 @@ class NSBVectorEnv(VectorEnv):
             self._renderer.close()
             self._renderer = None
 
-    def __reduce__(self):
-        kw = dataclasses.asdict(self.config)
-        return (_rebuild, (type(self), self.num_envs, self.render_mode, self.autoreset_mode, kw))
+    # copy / pickle: by replay of the episode (nsb_gym.envs.core.replay)
+    def _init_kwargs(self) -> dict:
+        return dict(dataclasses.asdict(self.config), num_envs=self.num_envs,
+                    render_mode=self.render_mode, autoreset_mode=self.autoreset_mode)
 
-
-def _rebuild(cls, num_envs, render_mode, autoreset_mode, kwargs):
-    return cls(num_envs=num_envs, render_mode=render_mode, autoreset_mode=autoreset_mode, **kwargs)
+    def _replay(self, record) -> None:
+        self.sim.rngs = [self._generator(st) for st in record["rng"]]
+        self._started = True
+        self.reset(options=record["options"])
+        for a in record["actions"]:
+            self.step(a)

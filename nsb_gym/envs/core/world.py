@@ -20,6 +20,8 @@ import numpy as np
 import pymunk
 import pymunk.batch as pb
 
+from .pmbuffer import ContactCounter, OwnedBuffer
+
 __all__ = ["World", "ROBOT", "OBSTACLE", "BALL", "WALL", "WALL_RADIUS", "wall_segments"]
 
 ROBOT, OBSTACLE, BALL, WALL = 1, 2, 3, 4
@@ -82,16 +84,23 @@ class World:
         self.ball: pymunk.Body | None = None
         self.ball_radius = 0.0
         self.contacts = {"robot_robot": 0, "robot_obstacle": 0, "robot_ball": 0, "robot_wall": 0}
-        self._buf = pb.Buffer()
+        self._buf = OwnedBuffer()
         for other, key in ((ROBOT, "robot_robot"), (OBSTACLE, "robot_obstacle"), (BALL, "robot_ball"),
                            (WALL, "robot_wall")):
-            self.space.on_collision(ROBOT, other, begin=self._counter(key))
+            self.space.on_collision(ROBOT, other, begin=ContactCounter(self.contacts, key))
         self._dirty = True
 
-    def _counter(self, key):
-        def begin(arbiter, space, data):
-            self.contacts[key] += 1
-        return begin
+    # copy / pickle: the Pymunk space is Pymunk's own copy (not bit for bit once bodies touch: see
+    # nsb_gym.envs.core.pmbuffer; the environments copy by replay); the batch buffers are C
+    # memory and are made again
+    def __getstate__(self):
+        d = self.__dict__.copy()
+        d["_buf"], d["_step_recs"], d["_step_bufs"], d["_dirty"] = None, None, [], True
+        return d
+
+    def __setstate__(self, d):
+        self.__dict__.update(d)
+        self._buf = OwnedBuffer()
 
     # ------------------------------------------------------------------ building
     def add_robots(self, positions, headings, mass=0.08):
@@ -165,7 +174,7 @@ class World:
 
     # ------------------------------------------------------------------ batch I/O
     def _refresh_order(self):
-        buf = pb.Buffer()
+        buf = OwnedBuffer()
         pb.get_space_bodies(self.space, pb.BodyFields.BODY_ID, buf)
         ids = np.frombuffer(buf.int_buf(), dtype=np.uintp)
         where = {int(b): k for k, b in enumerate(ids)}
@@ -202,7 +211,7 @@ class World:
             recs = self._step_recs = np.zeros((k, self._n_records, _VEL_STRIDE))
             self._step_bufs = []
             for block in recs:
-                buf = pb.Buffer()
+                buf = OwnedBuffer()
                 buf.set_float_buf(block.reshape(-1))
                 self._step_bufs.append(buf)
         return recs, self._step_bufs

@@ -128,10 +128,17 @@ class CircularFormationScenario(Scenario):
         self._ball_home = self.sigma_b + np.array([-cfg.radius - 0.45, 0.05])
         sim.world.add_ball(self._ball_home)
         self._ball_t0 = None
-        v = np.array([cfg.ball_speed, 0.0])
-        sim.ball_script = lambda t: v if (self._ball_t0 is not None and
-                                          self._ball_t0 <= t < self._ball_t0 + cfg.ball_push_duration) else None
+        self._ball_v = np.array([cfg.ball_speed, 0.0])
+        sim.ball_script = self._scripted_ball  # a bound method: the env pickles
         return p, rng.uniform(-np.pi, np.pi, cfg.n_robots)
+
+    def _scripted_ball(self, t):
+        """The ball's velocity at time ``t`` s: ``ball_speed`` along x for ``ball_push_duration``
+        from the push time, else None (it rolls freely)."""
+        t0 = self._ball_t0
+        if t0 is not None and t0 <= t < t0 + self.cfg.ball_push_duration:
+            return self._ball_v
+        return None
 
     def assignment(self) -> np.ndarray:
         """Current slot offsets (n, 2) of every robot (rolled by n // 2 per swap; read-only)."""

@@ -140,13 +140,18 @@ class RigidFormationScenario(Scenario):
             sim.add_segments(cfg.segments)
         if cfg.variant == "dynamic_obstacle":
             sim.world.add_ball(cfg.ball_start)
-            v = np.asarray(cfg.ball_velocity, float)
-            t0, t1 = cfg.ball_push_time
-            sim.ball_script = lambda t: v if t0 <= t < t1 else None
+            self._ball_v = np.asarray(cfg.ball_velocity, float)
+            sim.ball_script = self._scripted_ball  # a bound method: the env pickles
             p = self.sigma_b + self.line
             return p, np.full(cfg.n_robots, cfg.line_angle + np.pi / 2)
         p = sample_positions(rng, cfg.n_robots, cfg.start_box, 0.2)
         return p, rng.uniform(-np.pi, np.pi, cfg.n_robots)
+
+    def _scripted_ball(self, t):
+        """The ball's scripted velocity at time ``t`` s: ``ball_velocity`` inside
+        ``ball_push_time``, else None (it rolls freely)."""
+        t0, t1 = self.cfg.ball_push_time
+        return self._ball_v if t0 <= t < t1 else None
 
     def offsets(self, t: float, alive) -> np.ndarray:
         """Desired offsets (n_alive, 2) at time ``t`` (inverted after ``switch_time``)."""
