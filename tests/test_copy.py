@@ -39,10 +39,11 @@ def _same(a, b) -> bool:
     if isinstance(a, dict):
         return isinstance(b, dict) and a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
     if isinstance(a, (list, tuple)):
-        return type(a) is type(b) and len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+        return type(a) is type(b) and len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
     if isinstance(a, (np.ndarray, float, np.floating)) or isinstance(b, np.ndarray):
         a, b = np.asarray(a), np.asarray(b)
-        return a.shape == b.shape and a.dtype == b.dtype and np.array_equal(a, b, equal_nan=a.dtype.kind == "f")
+        nan = a.dtype.kind == "f"
+        return a.shape == b.shape and a.dtype == b.dtype and np.array_equal(a, b, equal_nan=nan)
     return a == b
 
 
@@ -134,7 +135,7 @@ def test_a_copy_continues_bit_for_bit(name, variant, api):
         got = []
         _record(api, c, noises, t, got, set(), [])
         assert len(got) == len(outputs) - t, f"{kind} at step {t}: episode length differs"
-        for k, (a, b) in enumerate(zip(outputs[t:], got)):
+        for k, (a, b) in enumerate(zip(outputs[t:], got, strict=True)):
             assert _same(a, b), f"{kind} copy made at step {t} differs at step {t + k}"
 
 
@@ -168,5 +169,5 @@ def test_a_copy_made_in_contact_continues_bit_for_bit(name):
         got = []
         _record(api, c, noises, t, got, set(), [])
         assert len(got) == len(outputs) - t
-        for k, (a, b) in enumerate(zip(outputs[t:], got)):
+        for k, (a, b) in enumerate(zip(outputs[t:], got, strict=True)):
             assert _same(a, b), f"{kind} copy made at step {t} (in contact) differs at step {t + k}"

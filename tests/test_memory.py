@@ -30,7 +30,7 @@ def _rss_mb() -> float:
 
 def _filled_space(n=500):
     space = pymunk.Space()
-    for i in range(n):
+    for _ in range(n):
         space.add(pymunk.Body(1.0, 1.0))
     return space
 

@@ -15,7 +15,7 @@ order, from the same numbers; the replay records itself, so a copy of a copy is 
 What this costs and what it leaves out:
 
 * a copy takes the time of the episode so far (a fresh build plus one ``step`` per step since
-  the reset; about 1 ms per step for the ground missions) and its pickle holds the actions
+  the reset; 0.10 s after 500 steps of rigid formation) and its pickle holds the actions
   since the reset (``2 n`` floats per step and env);
 * anything done to the environment other than through ``reset`` and ``step`` (changing
   ``env.sim`` or the world by hand) is not in the record, and a copy does not see it;
