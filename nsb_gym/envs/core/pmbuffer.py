@@ -27,10 +27,13 @@ from pymunk._chipmunk import ffi, lib
 __all__ = ["OwnedBuffer", "ContactCounter", "BatchContactCounter"]
 
 
-def _free_float(state, arr):
-    if state["own"] is not None:  # arr.arr is foreign memory: free the array's own storage
-        arr.arr = state["own"]
-    lib.pmFloatArrayFree(arr)
+def _float_destructor(state, _free=lib.pmFloatArrayFree):
+    # no module globals inside: destructors also run at interpreter exit, after they are cleared
+    def free(arr):
+        if state["own"] is not None:  # arr.arr is foreign memory: free the array's own storage
+            arr.arr = state["own"]
+        _free(arr)
+    return free
 
 
 class OwnedBuffer(pb.Buffer):
@@ -39,7 +42,7 @@ class OwnedBuffer(pb.Buffer):
     def __init__(self) -> None:
         super().__init__()
         self._own_state = state = {"own": None}
-        self._float_arr = ffi.gc(self._float_arr, lambda arr: _free_float(state, arr))
+        self._float_arr = ffi.gc(self._float_arr, _float_destructor(state))
         self._int_arr = ffi.gc(self._int_arr, lib.pmIntArrayFree)
 
     def set_float_buf(self, buffer) -> None:
