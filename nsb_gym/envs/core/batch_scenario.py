@@ -21,7 +21,8 @@ Hooks:
 * ``reward(m)`` (B,), ``agent_rewards(m)`` (B, n) or None, ``success(m)`` (B,) bool and
   ``terminated(m)`` (B,) bool, from the once-per-step metrics;
 * ``target(snap)``: the escorted target (B, 2) or None; ``safety_radius``: the robots' safe
-  distance (drawn by the renderer); ``draw_extras(b)``: what the renderer adds for env b.
+  distance (drawn by the renderer); ``draw_extras(b)``: what the renderer adds for env b;
+* ``info(sim)``: mission entries of ``info`` (name -> (B, ...)); default none.
 
 The base holds the plumbing a mission would otherwise repeat: the per-snapshot memo, the
 obstacle-violation metric of the supervisor's closest level, and the feature packing.
@@ -187,6 +188,10 @@ class BatchScenario(ABC):
     def arena(self):
         """Walls (xmin, ymin, xmax, ymax) m; default: the config's ``arena``."""
         return self.cfg.arena
+
+    def info(self, sim) -> dict:
+        """Mission state the envs add to ``info`` (name -> (B, ...) array); default none."""
+        return {}
 
     def draw_extras(self, b: int) -> dict:
         """Geometry the renderer adds for environment ``b``: {'target': (2,), 'slots': (n, 2),

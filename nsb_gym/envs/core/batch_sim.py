@@ -12,8 +12,9 @@ environment's order, so environment b of a batch replays a single environment se
 
 Control loop of one step (period ``dt``, default 0.1 s), the same for every embodiment:
 
-1. the action of each robot is a planar reference in [-1, 1]^2 scaled by ``max_speed``, norm
-   saturated at ``max_speed``; lost robots' actions are ignored (zeroed);
+1. the embodiment turns each robot's action into a command (:meth:`Embodiment.command`; the
+   default: a planar reference in [-1, 1]^2 scaled by ``max_speed``, norm saturated at
+   ``max_speed``); lost robots' actions are ignored (zeroed);
 2. the command link: ``packet_loss`` keeps a robot's previous command, ``command_delay`` holds
    commands back by whole steps, and ``command_period`` sets when a new command reaches the
    robots (:meth:`Embodiment.latch`, with the measured heading held over the period);
@@ -182,8 +183,9 @@ class BatchSim:
 
     def _command_state(self):
         B, n = self.B, self.n
-        self.last_u = np.zeros((B, n, 2))
-        self.queue = np.zeros((self.cfg.command_delay, B, n, 2))
+        a = self.embodiment.action_dim
+        self.last_u = np.zeros((B, n, a))
+        self.queue = np.zeros((self.cfg.command_delay, B, n, a))
         self.next_cmd_time = np.zeros(B)
         self.collisions_prev = np.zeros(B, dtype=np.int64)
 
@@ -279,8 +281,9 @@ class BatchSim:
         return _saturate_rows(np.asarray(v, dtype=np.float64), self.cfg.max_speed)
 
     def expert_actions(self, method: str = "nsb") -> np.ndarray:
-        """Expert actions (B, n, 2) in [-1, 1] (zeros for lost robots)."""
-        return self.expert_velocities(method) / self.cfg.max_speed
+        """Expert actions (B, n, action_dim) in [-1, 1] (zeros for lost robots): the
+        embodiment's action for the expert velocities (a planar reference: ``v / max_speed``)."""
+        return self.embodiment.expert_action(self.expert_velocities(method))
 
     # ------------------------------------------------------------------ step
     def step(self, actions: np.ndarray, envs=None) -> BatchMetrics:
@@ -289,8 +292,7 @@ class BatchSim:
         (about to be reset) draw no random numbers and run no mission events."""
         cfg, w = self.cfg, self.world
         live = self._all if envs is None else envs
-        u = _saturate_rows(np.minimum(np.maximum(actions, -1.0), 1.0) * cfg.max_speed,
-                           cfg.max_speed)
+        u = self.embodiment.command(actions)
         if cfg.packet_loss > 0:  # each env's draw from its own generator, one mask applied
             draw = np.ones((self.B, self.n))
             for b in np.flatnonzero(live):

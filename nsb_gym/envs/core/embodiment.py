@@ -54,6 +54,28 @@ class Embodiment(ABC):
         self.B, self.n = int(n_envs), int(n)
         self.max_speed = float(cfg.max_speed)
 
+    # actions ------------------------------------------------------------------------------
+    #: entries of one robot's action (a planar velocity reference: 2)
+    action_dim = 2
+
+    def command(self, actions: np.ndarray) -> np.ndarray:
+        """The commands (B, n, action_dim) that the validated actions (B, n, action_dim) in
+        [-1, 1] ask for. Default: a planar velocity reference, the action clipped to [-1, 1],
+        scaled by ``max_speed`` and norm-saturated at ``max_speed`` (m/s)."""
+        from .batch_sim import _saturate_rows
+
+        return _saturate_rows(np.minimum(np.maximum(actions, -1.0), 1.0) * self.max_speed,
+                              self.max_speed)
+
+    def expert_action(self, velocities: np.ndarray) -> np.ndarray:
+        """The action (B, n, action_dim) in [-1, 1] of the NSB expert's planar velocities (B, n,
+        2) m/s (already saturated at ``max_speed``). Default: ``velocities / max_speed``."""
+        return velocities / self.max_speed
+
+    def info(self) -> dict:
+        """Embodiment state the envs add to ``info`` (name -> (B, ...) array); default none."""
+        return {}
+
     # command state ------------------------------------------------------------------------
     @abstractmethod
     def commands(self) -> tuple:

@@ -28,8 +28,15 @@ __all__ = ["obs_size", "build_observations", "build_observations_batch", "pair_s
 
 
 def obs_size(cfg, n_features: int) -> int:
-    """Length of one agent's observation."""
-    return 7 + n_features + 3 * cfg.n_neighbours + 3 * cfg.n_obstacles + (2 if cfg.expert_in_obs else 0)
+    """Length of one agent's observation: the embodiment's own block (6 entries for the ground
+    robots), the alive flag, the mission features, the neighbours, the obstacles and, by option,
+    the expert action."""
+    from .embodiment import EMBODIMENTS
+
+    emb = EMBODIMENTS.get(cfg.drive)
+    own = 6 if emb is None else emb.own_size
+    expert = 0 if not cfg.expert_in_obs else (2 if emb is None else emb.action_dim)
+    return own + 1 + n_features + 3 * cfg.n_neighbours + 3 * cfg.n_obstacles + expert
 
 
 def _k_nearest(p: np.ndarray, k: int, d2=None, knn=None):
@@ -215,6 +222,6 @@ def build_observations_batch(sim, features: np.ndarray, expert: np.ndarray | Non
             blk[:, :, :mm, 2] = 1.0
         c += 3 * M
     if expert is not None:
-        out[..., c:c + 2] = expert
+        out[..., c:c + expert.shape[-1]] = expert
     out[~alive] = 0.0
     return out.astype(np.float32)

@@ -81,7 +81,8 @@ class NSBVectorEnv(ReplayCopy, VectorEnv):
         self._renderer = None
         self.metadata = dict(type(self).metadata, render_fps=round(1.0 / self.config.dt),
                              autoreset_mode=autoreset_mode)
-        self.single_action_space = spaces.Box(-1.0, 1.0, (2 * n,), np.float32)
+        self.action_dim = a = self.sim.embodiment.action_dim
+        self.single_action_space = spaces.Box(-1.0, 1.0, (a * n,), np.float32)
         self.single_observation_space = spaces.Box(-np.inf, np.inf, (self.obs_dim * n,), np.float32)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
@@ -142,17 +143,17 @@ class NSBVectorEnv(ReplayCopy, VectorEnv):
 
     def _check_actions(self, actions) -> np.ndarray:
         a = as_real_array(actions, "actions")
-        B, n = self.num_envs, self.n_robots
-        if a.shape != (B, 2 * n):
-            if a.shape == (B, n, 2):
-                a = a.reshape(B, 2 * n)
+        B, n, d = self.num_envs, self.n_robots, self.action_dim
+        if a.shape != (B, d * n):
+            if a.shape == (B, n, d):
+                a = a.reshape(B, d * n)
             else:
-                raise ValueError(f"actions: expected shape ({B}, {2 * n}) (2 per robot and env), "
+                raise ValueError(f"actions: expected shape ({B}, {d * n}) ({d} per robot and env), "
                                  f"got {a.shape}")
         if not np.isfinite(a).all():
             bad = sorted(set(np.flatnonzero(~np.isfinite(a).all(axis=1)).tolist()))
             raise ValueError(f"actions: contain NaN or inf (envs {bad})")
-        return a.reshape(B, n, 2)
+        return a.reshape(B, n, d)
 
     def step(self, actions):
         """Step every environment; those whose episode ended last step are reset instead."""
@@ -225,6 +226,8 @@ class NSBVectorEnv(ReplayCopy, VectorEnv):
             "n_active": self.sim.alive.sum(axis=1).astype(np.int64),
             "alive": self.sim.alive.copy(),
         }
+        info.update(self.sim.embodiment.info())
+        info.update(self.scenario.info(self.sim))
         for k in list(info):
             info["_" + k] = np.ones(self.num_envs, dtype=bool)
         return info
