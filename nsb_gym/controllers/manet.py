@@ -58,7 +58,7 @@ __all__ = [
     "BASE", "NONE", "OBSTACLES", "NEXT", "PREVIOUS", "KEEP_AGENT", "COMFORT", "GOAL",
     "transmission_range", "comfort_zone", "link_graph", "hops_from", "bridge", "Bridge",
     "virtual_chain", "VirtualChain", "chain_links", "agent_link", "link_limits",
-    "ChainConnection", "dynamic_priorities", "priority_links",
+    "ChainConnection", "dynamic_priorities", "priority_links", "ORDERS",
 ]
 
 #: link endpoint code of the base station (a fixed point, never a robot)
@@ -75,6 +75,9 @@ COMFORT = "comfort"       # the agent stays in its closest antenna's comfort zon
 GOAL = "goal"             # the agent's own mission (goal or path), other None
 
 _LINK_KINDS = (NEXT, PREVIOUS, KEEP_AGENT, COMFORT)
+
+#: antenna stack orders of :func:`dynamic_priorities`
+ORDERS = ("thesis", "anchored")
 
 
 # ------------------------------------------------------------------------------------------------
@@ -885,16 +888,31 @@ class ChainConnection(Task):
 # ------------------------------------------------------------------------------------------------
 # dynamic priorities (5.2.3)
 # ------------------------------------------------------------------------------------------------
-def dynamic_priorities(chain, agent_antenna, agent=None):
+def dynamic_priorities(chain, agent_antenna, agent=None, order: str = "thesis"):
     """Per-antenna task stacks of 5.2.3, highest priority first, as plain data.
 
-    For the antenna at chain position j (k_0 the base): ``(OBSTACLES, None)``, ``(NEXT, k_j+1)``,
-    ``(PREVIOUS, k_j-1)`` (``BASE`` for k_1); the last antenna k_n: obstacles, previous. The
-    antenna closest to the agent (``agent_antenna``, e.g. :func:`virtual_chain`'s) puts
-    ``(KEEP_AGENT, agent)`` at priority 2 and shifts the others down. With ``agent`` (the agent's
-    robot index) the agent's own stack is included too: ``(OBSTACLES, None)``,
-    ``(COMFORT, agent_antenna)`` (stay in its closest antenna's comfort zone; the link task is off
-    inside the band, so this is the thesis' switch "near the comfort limit"), ``(GOAL, None)``.
+    ``order="thesis"`` (5.2.3 as printed): for the antenna at chain position j (k_0 the base)
+    ``(OBSTACLES, None)``, ``(NEXT, k_j+1)``, ``(PREVIOUS, k_j-1)`` (``BASE`` for k_1); the last
+    antenna k_n: obstacles, previous. The antenna closest to the agent (``agent_antenna``, e.g.
+    :func:`virtual_chain`'s) puts ``(KEEP_AGENT, agent)`` at priority 2 and shifts the others
+    down. With ``agent`` (the agent's robot index) the agent's own stack is included too:
+    ``(OBSTACLES, None)``, ``(COMFORT, agent_antenna)`` (stay in its closest antenna's comfort
+    zone; the link task is off inside the band, so this is the thesis' switch "near the comfort
+    limit"), ``(GOAL, None)``.
+
+    ``order="anchored"``: obstacles, previous, then keep-agent and next. Why: 5.2.4 argues that the
+    chain never breaks because a velocity leaving the previous antenna's comfort zone "is
+    projected into the null space" of the connection task, which needs PREVIOUS *above* the
+    tasks that pull the antenna away. With the printed order nothing holds k_1 to the base once
+    the agent pulls: in a test mission (tests/test_manet_controllers.py) the antennas follow
+    the agent and the base-agent bridge (5.15) breaks; with the anchored order it holds and the
+    agent stretches the antennas into a line and stops, as the thesis reports.
+
+    Thresholds (a scenario choice, not in the thesis). With the same d_max on every link the
+    pull rows (KEEP_AGENT, NEXT) act only beyond d_max, where the pulled node is itself held back
+    to exactly d_max: the error is 0 and the chain never moves ("stop and wait" forever). Give
+    the pull rows a smaller d_max (per slot, e.g. 12 m against 16 m; see ``kinds`` of
+    :func:`priority_links`) so an antenna follows before its neighbour reaches the limit.
 
     Args:
         chain: (L,) or (B, L) robot indices k_1..k_L, NONE-padded at the end.
@@ -902,11 +920,14 @@ def dynamic_priorities(chain, agent_antenna, agent=None):
             NONE for none.
         agent: the agent's robot index, or None (then KEEP_AGENT's other is None and the agent has
             no entry).
+        order: ``"thesis"`` or ``"anchored"`` (see above).
 
     Returns:
         ``{robot: [(kind, other), ...]}`` in chain order (then the agent), or a list of one such
         dict per env for a (B, L) chain. Turn it into task stacks with :func:`priority_links`.
     """
+    if order not in ORDERS:
+        raise InvalidInput(f"order: expected one of {ORDERS}, got {order!r}")
     c = _int_array(chain, "chain")
     batch = c.ndim == 2
     c = c if batch else c[None]
@@ -934,13 +955,13 @@ def dynamic_priorities(chain, agent_antenna, agent=None):
             raise InvalidInput(f"agent_antenna: antenna {closest} is not in env {b}'s chain")
         stacks = {}
         for j, a in enumerate(k):
-            st = [(OBSTACLES, None)]
+            prev = (PREVIOUS, k[j - 1] if j else BASE)
+            st = [(OBSTACLES, None)] + ([prev] if order == "anchored" else [])
             if a == closest:
                 st.append((KEEP_AGENT, agent))
             if j + 1 < len(k):
                 st.append((NEXT, k[j + 1]))
-            st.append((PREVIOUS, k[j - 1] if j else BASE))
-            stacks[a] = st
+            stacks[a] = st + ([prev] if order == "thesis" else [])
         if agent is not None:
             st = [(OBSTACLES, None)]
             if closest >= 0:
@@ -951,7 +972,7 @@ def dynamic_priorities(chain, agent_antenna, agent=None):
     return out if batch else out[0]
 
 
-def priority_links(priorities, n: int, levels: int = 3):
+def priority_links(priorities, n: int, levels: int = 3, kinds: bool = False):
     """Link tables of the link tasks of :func:`dynamic_priorities`, one per priority level.
 
     Every stack starts with OBSTACLES; its link tasks (NEXT, PREVIOUS, KEEP_AGENT, COMFORT) are
@@ -969,9 +990,12 @@ def priority_links(priorities, n: int, levels: int = 3):
         priorities: one dict of :func:`dynamic_priorities`, or a list of them (one per env).
         n: number of robot slots (rows of each table).
         levels: number of link levels returned (3 covers every stack of 5.2.3).
+        kinds: also return, per level, the kind of each slot's row ((n,) or (B, n) str arrays,
+            ``""`` where there is none), e.g. to give the pull rows their own d_max.
 
     Returns:
-        a list of ``levels`` arrays, (n, 2) for one dict or (B, n, 2) for a list.
+        a list of ``levels`` arrays, (n, 2) for one dict or (B, n, 2) for a list; with
+        ``kinds``, the pair (that list, the list of kind arrays).
     """
     batch = isinstance(priorities, (list, tuple))
     envs = list(priorities) if batch else [priorities]
@@ -979,6 +1003,7 @@ def priority_links(priorities, n: int, levels: int = 3):
         raise InvalidInput("priorities: expected a dict of dynamic_priorities or a list of them")
     n = int(n)
     out = np.full((levels, len(envs), n, 2), NONE, dtype=np.int64)
+    what = np.full((levels, len(envs), n), "", dtype=f"<U{max(map(len, _LINK_KINDS))}")
     for b, stacks in enumerate(envs):
         for robot, st in stacks.items():
             if not 0 <= robot < n:
@@ -998,8 +1023,11 @@ def priority_links(priorities, n: int, levels: int = 3):
                     raise InvalidInput(f"priorities: robot {robot} has more than {levels} link "
                                        f"levels; raise levels")
                 out[lvl, b, robot] = (robot, other)
+                what[lvl, b, robot] = kind
                 lvl += 1
     tables = [out[lv] if batch else out[lv, 0] for lv in range(levels)]
     for t in tables:
         _links_array(t, "priorities")
+    if kinds:
+        return tables, [what[lv] if batch else what[lv, 0] for lv in range(levels)]
     return tables
