@@ -28,10 +28,14 @@ from pettingzoo.test import parallel_api_test  # noqa: E402
 import nsb_gym  # noqa: E402,F401  (registers the Gymnasium ids)
 from nsb_gym.controllers import ObstacleAvoidance  # noqa: E402
 from nsb_gym.controllers.projection import augmented_jacobian  # noqa: E402
-from nsb_gym.envs.registry import MISSIONS, load  # noqa: E402
+from nsb_gym.envs.registry import BATCH_ONLY, MISSIONS, load  # noqa: E402
 from nsb_gym.wrappers import ResidualCore, ResidualNSB, ResidualNSBParallel  # noqa: E402
 
 NAMES = list(MISSIONS)
+# tests that read the single core's internals (sim.snap as (n, 2), single task calls); the
+# batch-only missions' single envs are B = 1 views whose residual invariants are the batched
+# core's, tested in tests/test_residual_batched.py
+SINGLE_CORE = [n for n in NAMES if n not in BATCH_ONLY]
 # warnings the Gymnasium checker may raise here: unbounded observation boxes (on purpose) and
 # "the env is wrapped" (we check the wrapper on purpose)
 ALLOWED = re.compile(r"infinity|different from the unwrapped", re.IGNORECASE)
@@ -181,7 +185,7 @@ def test_zero_residual_reproduces_other_experts(method):
 # ------------------------------------------------------------------------------------------------
 # 3. the projected correction
 # ------------------------------------------------------------------------------------------------
-NULL_CASES = [(n, {}) for n in NAMES] + [("rigid_formation", {"variant": "static_obstacles"}),
+NULL_CASES = [(n, {}) for n in SINGLE_CORE] + [("rigid_formation", {"variant": "static_obstacles"}),
                                          ("rigid_formation", {"variant": "dynamic_obstacle"})]
 
 
@@ -215,7 +219,7 @@ def test_null_projection_keeps_protected_task_velocities(name, kw):
         assert with_obstacle >= 5  # obstacle rows (and robot-robot rows) were protected too
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", SINGLE_CORE)
 def test_unprojected_correction_changes_protected_tasks(name):
     env = make(name, duration=4.0, scale=0.1, project="none")
     ref = make(name, duration=4.0, scale=0.1)  # same env, "null" mode: gives the protected tasks
@@ -238,7 +242,7 @@ def test_unprojected_correction_changes_protected_tasks(name):
     assert np.mean(np.array(viols) > 1e-3) > 0.5
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", SINGLE_CORE)
 def test_uniform_saturation_keeps_projection_when_saturated(name):
     env = make(name, duration=20.0, scale=2.0, saturation="uniform")
     n = env.unwrapped.n_robots
@@ -271,7 +275,7 @@ def test_uniform_saturation_keeps_projection_when_saturated(name):
     assert info["n_projection_broken"] == 0
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", SINGLE_CORE)
 def test_robot_saturation_reports_broken_projection(name):
     env = make(name, duration=4.0, scale=2.0, saturation="robot")
     n = env.unwrapped.n_robots
@@ -311,7 +315,7 @@ def test_action_call_does_not_double_count_broken_projection():
     pytest.fail("no broken projection in 40 steps")  # pragma: no cover
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", SINGLE_CORE)
 def test_levels(name):
     rng = np.random.default_rng(5)
     envs = {lv: make(name, duration=3.0, levels=lv) for lv in (0, None, 1, 99)}
@@ -388,7 +392,7 @@ def test_info_entries_and_observation_layout(name):
     np.testing.assert_array_equal(o[-2 * n:], env.core.expert().reshape(-1).astype(np.float32))
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", SINGLE_CORE)
 def test_parallel_info_entries_and_observation_layout(name):
     env = make_par(name, duration=2.0)
     inner = make_par(name, wrapper=False, duration=2.0)

@@ -15,6 +15,14 @@ from .nsb import (
     motor_schema,
     saturate,
 )
+from .manet import (
+    ChainConnection,
+    bridge,
+    dynamic_priorities,
+    link_graph,
+    priority_links,
+    virtual_chain,
+)
 from .obstacle import ClosestObstacles, ObstacleAvoidance, closest_obstacles
 from .tasks import (
     AxisVariance,
@@ -33,4 +41,6 @@ __all__ = [
     "MoveToGoal", "ObstacleAvoidance", "ClosestObstacles", "closest_obstacles",
     "compose", "compose_terms", "layered", "motor_schema", "combine", "saturate",
     "LevelTerm", "ComposeTerms", "METHODS",
+    "ChainConnection", "link_graph", "bridge", "virtual_chain", "dynamic_priorities",
+    "priority_links",
 ]

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import importlib
 
-__all__ = ["MISSIONS", "GYM_IDS", "BATCHED", "load", "register_all"]
+__all__ = ["MISSIONS", "GYM_IDS", "BATCHED", "BATCH_ONLY", "load", "register_all"]
 
 #: mission name -> Gymnasium id (the module is ``nsb_gym.envs.<name>_v0``)
 MISSIONS = {
@@ -16,11 +16,14 @@ MISSIONS = {
     "rigid_formation": "nsb_gym/RigidFormation-v0",
     "circular_formation": "nsb_gym/CircularFormation-v0",
     "escort": "nsb_gym/Escort-v0",
+    "vessel_fleet": "nsb_gym/VesselFleet-v0",
 }
 GYM_IDS = {v: k for k, v in MISSIONS.items()}
 #: missions whose module has the native batched ``VectorEnv`` (``gym.make_vec``'s
 #: ``vector_entry_point``); the others vectorize through Gymnasium's sync vector env
-BATCHED = ("barycenter_variance", "rigid_formation", "circular_formation", "escort")
+BATCHED = ("barycenter_variance", "rigid_formation", "circular_formation", "escort", "vessel_fleet")
+#: missions built on the batched core only: their single envs are B = 1 views of it
+BATCH_ONLY = ("vessel_fleet",)
 
 
 def load(name: str):

@@ -213,7 +213,7 @@ class ResidualNSB(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
             self, scale=scale, project=project, levels=levels, saturation=saturation,
             expert_in_obs=expert_in_obs, expert_method=expert_method)
         gym.ActionWrapper.__init__(self, env)
-        self.core = ResidualCore(env.unwrapped, **_core_kwargs(scale, project, levels, saturation,
+        self.core = _single_core(env.unwrapped, **_core_kwargs(scale, project, levels, saturation,
                                                                 expert_method))
         self.expert_in_obs = bool(expert_in_obs)
         n = self.core.n_robots
@@ -265,7 +265,7 @@ class ResidualNSBParallel(BaseParallelWrapper):
     def __init__(self, env, scale=0.3, project="null", levels=None, saturation="robot",
                  expert_in_obs=True, expert_method="nsb"):
         super().__init__(env)
-        self.core = ResidualCore(env.unwrapped, **_core_kwargs(scale, project, levels, saturation,
+        self.core = _single_core(env.unwrapped, **_core_kwargs(scale, project, levels, saturation,
                                                                 expert_method))
         self.expert_in_obs = bool(expert_in_obs)
         self._index = dict(getattr(env.unwrapped, "slot_of", None)
@@ -622,3 +622,63 @@ class ResidualNSBVector(VectorWrapper):
         if not same:
             self._resetting = done & stepped
         return self._obs(obs), rew, term, trunc, info
+
+
+class _ViewCore:
+    """:class:`ResidualCore`'s interface over a B = 1 view of the batched core (the missions
+    built on it only: :mod:`nsb_gym.envs.core.views`): :class:`ResidualBatchCore` on the view's
+    one-env batched env, its (1, ...) results as env 0's."""
+
+    def __init__(self, view, **kwargs):
+        self.mission = view
+        self.batch = ResidualBatchCore(view._vec, **kwargs)
+        self.n_broken = 0
+
+    def __getattr__(self, name):  # scale, project, levels, saturation, expert_method
+        if name in ("scale", "project", "levels", "saturation", "expert_method"):
+            return getattr(self.batch, name)
+        raise AttributeError(name)
+
+    @property
+    def n_robots(self) -> int:
+        return self.batch.n_robots
+
+    @property
+    def sim(self):
+        """The view's (one-env) BatchSim."""
+        return self.batch.sim
+
+    def expert(self) -> np.ndarray:
+        """Expert actions (n_robots, 2) at the current measured state."""
+        return self.batch.expert()[0]
+
+    def protected_tasks(self) -> list:
+        """The protected task objects (see :meth:`ResidualCore.protected_tasks`)."""
+        return self.batch.protected_tasks()[0]
+
+    def command(self, residual):
+        """As :meth:`ResidualCore.command`: (n_robots, 2) in, (n_robots, 2) and a report out."""
+        residual = np.asarray(residual, dtype=np.float64)
+        if residual.shape != (self.n_robots, 2):
+            raise ValueError(f"residual: expected shape ({self.n_robots}, 2), got {residual.shape}")
+        if not np.isfinite(residual).all():
+            raise ValueError("residual: contains NaN or inf")
+        u, rep = self.batch.command(residual[None])
+        n = self.n_robots
+        report = {k: (np.asarray(v)[0].reshape(n, 2).copy() if np.ndim(v) > 1
+                      else np.asarray(v)[0].item()) for k, v in rep.items()}
+        for k in ("projection_broken", "saturated"):
+            report[k] = bool(report[k])
+        report["null_violation"] = float(report["null_violation"])
+        return u[0], report
+
+
+def _single_core(mission, **kwargs):
+    """The residual core of a single mission env: :class:`ResidualCore` on the single core, or
+    :class:`_ViewCore` on a B = 1 view of the batched core."""
+    if hasattr(mission, "_vec"):
+        if mission.action_dim != 2:
+            raise ValueError(f"residual wrappers need planar velocity actions (2 per robot); this "
+                             f"env takes {mission.action_dim} per robot (action='force'?)")
+        return _ViewCore(mission, **kwargs)
+    return ResidualCore(mission, **kwargs)

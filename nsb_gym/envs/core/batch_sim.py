@@ -340,6 +340,9 @@ class BatchSim:
         latched = first < k_sub
         if latched.any():
             emb.latch(u, self.snap.headings, latched)
+        emb.times = times  # an embodiment with a time-varying environment (a current) reads them
+        if getattr(emb, "needs_expert", False):  # e.g. a vessel taking forces: its controller
+            emb.expert_velocity = self.expert_velocities("nsb")  # runs on the expert's velocities
         vel, omega = emb.substeps(old, first, self.true_headings, dtp, k_sub)
         ball_v = self.scenario.ball_script(times) if self.layout.ball is not None else None
         self.world.run(vel, omega, ball_v)

@@ -27,9 +27,9 @@ from abc import ABC, abstractmethod
 import numpy as np
 
 from ...controllers.unicycle import point_offset_control, quantize, saturate_unicycle
-from .fields import boolean, positive
+from .fields import boolean, choice, optional, positive, real
 
-__all__ = ["Embodiment", "Khepera", "HolonomicDisc", "EMBODIMENTS", "make_embodiment"]
+__all__ = ["Embodiment", "Khepera", "HolonomicDisc", "Vessel", "EMBODIMENTS", "make_embodiment"]
 
 
 class Embodiment(ABC):
@@ -194,8 +194,189 @@ class Khepera(Embodiment):
         return vel, omega
 
 
+def _triple(rule):
+    from .fields import _tuple_of
+    from .fields import rule as make_rule
+
+    return make_rule(f"a tuple of 3 ({rule.doc})",
+                     lambda v: (t := _tuple_of(v, 3)) is not None and all(rule(x) is None for x in t))
+
+
+class Vessel(Embodiment):
+    """A marine surface vessel (thesis 2.2, 5.1): the 3-DOF model (2.14) with the thesis' M and N
+    (5.9-5.10), its thrusters (Fig. 5.3) and its adaptive backstepping maneuvering controller
+    (5.1.3, :class:`~nsb_gym.controllers.vessel.BacksteppingController`).
+
+    Pymunk cannot hold M's off-diagonal added mass, so the vessel integrates its own model:
+    classical RK4 (:func:`~nsb_gym.controllers.vessel.rk4_step`) at every physics sub-step, the
+    forces held over it. Per sub-step it hands the world the velocities that move each body by
+    exactly the model's displacement, ``(eta_{s+1} - eta_s) / dt``, so the Pymunk bodies carry
+    the model's trajectory (contacts are detected, and a contact shifts the body, not the
+    model's velocity). The body velocities nu = [u, v, r] are the vessel's own state.
+
+    Actions (``action``):
+
+    * ``"velocity"`` (default): a planar NED velocity reference, ``max_speed`` m/s at norm 1
+      (the NSB supervisor's output, 5.1.1); the maneuvering controller turns it into forces
+      every ``maneuver_period`` s (default: every sub-step), saturated (:func:`saturate_tau`);
+    * ``"force"``: tau itself, 3 per vessel in [-1, 1] times (7.0e5 N, 3.5e4 N, 3.5e6 N m),
+      saturated the same way (no sway force above 2 m/s). The maneuvering controller still runs
+      in the background on the NSB expert's velocities: its forces are the expert action and its
+      estimate the reported current.
+
+    Environment and realism: the current ``current`` (3,) N in NED (the thesis'
+    [-1e4, -3e4, 0]); ``current_variation`` scales its magnitude by 1 + a sin(2 pi t / period)
+    (``current_period``); ``actuator_lag`` a first-order lag (s) on the applied forces.
+    ``vessel_model`` "linear" (the thesis' N) or "nonlinear" (Coriolis (2.16), D = N).
+
+    Own observation block (9 entries): x, y (m, NED), cos and sin of the heading, the NED
+    velocity (m/s) and the body velocities u, v (m/s), r (rad/s).
+    """
+
+    name = "vessel"
+    glyph = "hull"
+    own_size = 9
+    RULES = dict(Embodiment.RULES, vessel_model=choice("linear", "nonlinear"),
+                 actuation=choice("auto", "full", "under"), action=choice("velocity", "force"),
+                 current=_triple(real()), current_variation=real(0.0, 1.0),
+                 current_period=positive(), actuator_lag=real(0.0),
+                 maneuver_period=optional(positive()), heading_gain=positive(),
+                 velocity_gains=_triple(positive()), adaptation_gains=_triple(positive()),
+                 reference_filter=positive(), turn_slowdown=boolean())
+
+    def __init__(self, cfg, n_envs, n):
+        super().__init__(cfg, n_envs, n)
+        from ...controllers.vessel import (
+            TAU_MAX,
+            THESIS_M,
+            THESIS_N,
+            BacksteppingController,
+            VesselModel,
+        )
+
+        self.model = VesselModel(THESIS_M, THESIS_N, nonlinear=cfg.vessel_model == "nonlinear")
+        self.ctrl = BacksteppingController(
+            self.model, (self.B, self.n), k1=cfg.heading_gain, K2=cfg.velocity_gains,
+            Gamma=cfg.adaptation_gains, actuation=cfg.actuation,
+            filter_time_constant=cfg.reference_filter)
+        self.force = cfg.action == "force"
+        self.action_dim = 3 if self.force else 2
+        self.tau_max = np.asarray(TAU_MAX, float)
+        mp = cfg.maneuver_period
+        self.every = 1 if mp is None else max(1, int(round(mp / cfg.dt_physics)))
+        self.current = np.asarray(cfg.current, float)
+        self.nu = np.zeros((self.B, self.n, 3))
+        self.tau = np.zeros((self.B, self.n, 3))  # applied (after the lag)
+        self.tau_ctrl = np.zeros((self.B, self.n, 3))  # the controller's last (saturated) output
+        self.cmd = np.zeros((self.B, self.n, self.action_dim))  # the latched command
+        self._new = np.zeros((self.B, self.n, self.action_dim))  # latched, applied at `first`
+        self.times = None  # (B, k) sub-step times, set by the sim before substeps()
+        self.expert_velocity = None  # (B, n, 2): the NSB expert's, set by the sim ("force")
+
+    @property
+    def needs_expert(self) -> bool:
+        """Whether the sim must hand over the expert's velocities every step ("force")."""
+        return self.force
+
+    def command(self, actions):
+        if not self.force:
+            return super().command(actions)
+        return np.minimum(np.maximum(actions, -1.0), 1.0) * self.tau_max
+
+    def expert_action(self, velocities):
+        if not self.force:
+            return super().expert_action(velocities)
+        return self.tau_ctrl / self.tau_max
+
+    def commands(self):
+        return (self.cmd.copy(),)
+
+    def latch(self, u, heading, envs):
+        self._new[envs] = u[envs]
+
+    def clear(self, mask):
+        self.cmd[mask] = 0.0
+        self._new[mask] = 0.0
+        self.nu[mask] = 0.0
+        self.tau[mask] = 0.0
+        self.tau_ctrl[mask] = 0.0
+        self.ctrl.reset(mask)
+
+    def hold(self, mask):
+        """The end-of-mission rule (5.1.5) for the vessels ``mask`` (B, n)."""
+        self.ctrl.hold(np.asarray(mask, dtype=bool))
+
+    def _current(self, t):
+        """The current (B, 3) N at the envs' times ``t`` (B,)."""
+        cfg = self.cfg
+        if cfg.current_variation == 0.0:
+            return np.broadcast_to(self.current, (t.shape[0], 3))
+        scale = 1.0 + cfg.current_variation * np.sin(2.0 * np.pi * t / cfg.current_period)
+        return scale[:, None] * self.current
+
+    def _reference(self, velocity, heading):
+        from ...controllers.vessel import sideslip
+
+        beta = sideslip(self.nu) if self.cfg.actuation != "full" else None
+        if self.cfg.turn_slowdown:
+            # the speed along the current heading: a vessel that must turn first does not run
+            # off at full speed the wrong way (kept above 0.06 m/s so the course still counts)
+            U = np.hypot(velocity[..., 0], velocity[..., 1])
+            c = (velocity[..., 0] * np.cos(heading) + velocity[..., 1] * np.sin(heading)) / \
+                np.maximum(U, 1e-12)
+            f = np.maximum(np.maximum(c, 0.0), np.minimum(1.0, 0.06 / np.maximum(U, 1e-12)))
+            velocity = velocity * f[..., None]
+        self.ctrl.set_reference(velocity, beta)
+
+    def substeps(self, old, first, heading, dt, k):
+        from ...controllers.vessel import rk4_step, saturate_tau
+
+        cfg, B, n = self.cfg, self.B, self.n
+        times = self.times if self.times is not None else np.zeros((B, k))
+        eta = np.zeros((B, n, 3))
+        eta[..., 2] = heading
+        nu = self.nu
+        vel = np.empty((k, B, n, 2))
+        omega = np.empty((k, B, n))
+        lag = cfg.actuator_lag
+        keep = 0.0 if lag == 0 else float(np.exp(-dt / lag))
+        if self.force and self.expert_velocity is not None:
+            self._reference(self.expert_velocity, heading)
+        for s in range(k):
+            now = first == s
+            if now.any():
+                self.cmd[now] = self._new[now]
+                if not self.force:
+                    self._reference(self.cmd, eta[..., 2])
+            if s % self.every == 0:
+                tau = self.ctrl.control(eta, nu, self.every * dt)
+                self.tau_ctrl = saturate_tau(tau, nu[..., 0])
+            target = saturate_tau(self.cmd, nu[..., 0]) if self.force else self.tau_ctrl
+            self.tau = target if keep == 0.0 else keep * self.tau + (1.0 - keep) * target
+            w = np.broadcast_to(self._current(times[:, s])[:, None, :], nu.shape)
+            eta1, nu = rk4_step(self.model, eta, nu, self.tau, w, dt)
+            vel[s] = (eta1[..., :2] - eta[..., :2]) / dt
+            omega[s] = (eta1[..., 2] - eta[..., 2]) / dt
+            eta = eta1
+        self.nu = nu
+        return vel, omega
+
+    def observe_self(self, snap):
+        out = np.empty(snap.alive.shape + (9,))
+        out[..., :6] = super().observe_self(snap)
+        out[..., 6:9] = self.nu
+        return out
+
+    def info(self):
+        """``current_estimates`` (B, n, 3) N per vessel and ``current_estimate`` (B, 3) N, their
+        mean over the fleet (NED); ``body_velocities`` (B, n, 3); ``forces`` (B, n, 3) applied."""
+        w = self.ctrl.w_hat
+        return {"current_estimates": w, "current_estimate": w.mean(axis=1),
+                "body_velocities": self.nu.copy(), "forces": self.tau.copy()}
+
+
 #: the config's ``drive`` value -> embodiment class
-EMBODIMENTS = {cls.name: cls for cls in (Khepera, HolonomicDisc)}
+EMBODIMENTS = {cls.name: cls for cls in (Khepera, HolonomicDisc, Vessel)}
 
 
 def make_embodiment(cfg, n_envs: int, n: int) -> Embodiment:

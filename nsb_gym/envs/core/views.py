@@ -267,10 +267,10 @@ def single_api(vector_cls, module_name: str):
     from pettingzoo.utils.conversions import aec_wrapper_fn
 
     doc = vector_cls.__doc__
-    raw_env = type("raw_env", (BatchParallelEnv,), {"vector_cls": vector_cls,
-                                                    "__module__": module_name, "__doc__": doc})
-    gym_env = type("GymEnv", (BatchGymEnv,), {"vector_cls": vector_cls,
-                                              "__module__": module_name, "__doc__": doc})
+    attrs = {"vector_cls": vector_cls, "scenario_cls": vector_cls.scenario_cls,
+             "__module__": module_name, "__doc__": doc}
+    raw_env = type("raw_env", (BatchParallelEnv,), dict(attrs))
+    gym_env = type("GymEnv", (BatchGymEnv,), dict(attrs))
 
     def parallel_env(**kwargs):
         return raw_env(**kwargs)

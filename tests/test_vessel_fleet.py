@@ -1,0 +1,108 @@
+"""The vessel fleet environments (issue 12): API checkers, batched = single, the info the issue
+asks for, the underactuation and the force action, through the three APIs.
+
+The model and the maneuvering controller are checked in ``tests/test_vessel_controller.py``
+(solve_ivp cross-check, Coriolis skew-symmetry, convergence of the current estimate)."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+from pettingzoo.test import parallel_api_test, parallel_seed_test
+
+import nsb_gym  # noqa: F401
+from nsb_gym.envs import vessel_fleet_v0 as vf
+from nsb_gym.envs.missions.vessel_fleet import minimum_jerk, v_offsets
+
+GID = "nsb_gym/VesselFleet-v0"
+
+
+def test_gymnasium_and_pettingzoo_checkers():
+    check_env(gym.make(GID, duration=20.0).unwrapped, skip_render_check=True)
+    parallel_api_test(vf.parallel_env(duration=20.0), num_cycles=25)
+    parallel_seed_test(lambda: vf.parallel_env(duration=10.0))
+
+
+def test_sb3_checker():
+    sb3 = pytest.importorskip("stable_baselines3")
+    from stable_baselines3.common.env_checker import check_env as sb3_check
+
+    sb3_check(vf.GymEnv(duration=20.0), warn=False)
+
+
+@pytest.mark.parametrize("variant", ["fjord", "obstacle_field", "hard"])
+def test_make_vec_env_b_replays_the_single_env_seeded_s_plus_b(variant):
+    vec = gym.make_vec(GID, num_envs=3, variant=variant, duration=30.0)
+    single = vf.GymEnv(variant=variant, duration=30.0)
+    ov, _ = vec.reset(seed=10)
+    os_, _ = single.reset(seed=12)
+    np.testing.assert_allclose(ov[2], os_, atol=1e-6)
+    for _ in range(25):
+        a = vec.unwrapped.expert_action()
+        ov, rv, *_ = vec.step(a)
+        os_, rs, *_ = single.step(single.expert_action())
+    # env 2 sits in its own region of the shared space: offsets round at ~1e-13 m
+    np.testing.assert_allclose(ov[2], os_, rtol=1e-6, atol=1e-4)
+
+
+def test_info_and_state_the_issue_asks_for():
+    env = vf.GymEnv(duration=60.0)
+    obs, info = env.reset(seed=0)
+    for _ in range(60):
+        obs, r, term, trunc, info = env.step(env.expert_action())
+    assert info["current_estimate"].shape == (3,)
+    assert info["current_estimates"].shape == (7, 3)
+    assert info["headings"].shape == (7,)
+    np.testing.assert_array_equal(info["headings"], env.headings)
+    assert env.positions.shape == (7, 2)
+    # metres: the barycenter has moved along the trajectory toward [800, 0] m
+    ref, _ = minimum_jerk(np.array([60.0]), 700.0, (0, 0), (800, 0))
+    assert np.linalg.norm(env.positions.mean(axis=0) - ref[0]) < 10.0
+    assert trunc and np.isfinite(obs).all() and np.isfinite(r)
+    # the current estimate is on its way to w = [-1e4, -3e4, 0] N (60 s)
+    assert info["current_estimate"][1] < -1.0e4
+
+
+def test_no_sway_force_above_2_m_s():
+    """In the env, at every sub-step: the applied sway force is 0 whenever the surge speed is
+    above 2 m/s (the tunnel thruster is inoperable, Fig. 5.3), and within 3.5e4 N always."""
+    env = vf.GymEnv(variant="obstacle_field", max_speed=3.0, duration=300.0, end_hold=False)
+    env.reset(seed=1)
+    a = np.tile([1.0, 0.0], 7).astype(np.float32)  # 3 m/s North: the fleet cruises above 2 m/s
+    fast = 0
+    for _ in range(200):
+        _, _, _, _, info = env.step(a)
+        u, tau = info["body_velocities"][:, 0], info["forces"]
+        assert (np.abs(tau[:, 1]) <= 3.5e4 + 1e-6).all()
+        over = u > 2.0
+        fast += over.sum()
+        assert (tau[over, 1] == 0.0).all()
+    assert fast > 100
+
+
+def test_the_force_action():
+    env = vf.GymEnv(action="force", duration=30.0)
+    assert env.action_space.shape == (21,)
+    env.reset(seed=0)
+    for _ in range(20):
+        a = env.expert_action()
+        assert a.shape == (21,) and np.all(np.abs(a) <= 1.0 + 1e-9)
+        _, _, _, _, info = env.step(a)
+    assert np.isfinite(info["forces"]).all()
+    pz = vf.parallel_env(action="force", duration=5.0)
+    obs, _ = pz.reset(seed=0)
+    assert pz.action_space("robot_0").shape == (3,)
+    pz.step({a: np.zeros(3, np.float32) for a in pz.agents})
+
+
+def test_v_offsets_are_a_centred_v_and_bad_options_fail_at_construction():
+    off = v_offsets(7, 90.0, np.deg2rad(40.0))
+    np.testing.assert_allclose(off.mean(axis=0), 0.0, atol=1e-12)
+    assert off[0, 0] == off[:, 0].max()  # the apex leads (North)
+    for bad in (dict(vessel_model="cubic"), dict(actuation="half"), dict(action="torque"),
+                dict(current=(1.0, 2.0)), dict(current_variation=2.0), dict(actuator_lag=-1.0),
+                dict(velocity_gains=(1.0, -1.0, 1.0)), dict(turn_slowdown="yes")):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            vf.GymEnv(**bad)
