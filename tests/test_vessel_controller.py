@@ -249,7 +249,8 @@ def test_cruise_above_2_m_s_has_zero_sway_force(actuation):
     commanded), "full" commands sway force that saturate_tau removes. Measured: course within
     2 deg after 171 s ("auto", with the low-passed measured sideslip) / 139 s ("full", which
     keeps a 0.4 deg course offset: its sway is not controlled at that speed), speed within 2 %
-    throughout, current estimate within 2 % after 31 s."""
+    throughout, current estimate within 2 % after 31 s; course error at 250 s 0.08 deg ("auto";
+    0.38 deg without the sideslip compensation), 0.40 deg ("full")."""
     ctrl = BacksteppingController(actuation=actuation)
     ref = 3.0 * np.array([1.0, 1.0]) / np.sqrt(2.0)
     log = simulate(ctrl, np.zeros(3), [3.0, 0.0, 0.0], 250.0, reference=ref)
@@ -261,6 +262,9 @@ def test_cruise_above_2_m_s_has_zero_sway_force(actuation):
         assert not np.any(log["under"]) and np.abs(log["tau"][:, 1]).max() > 1e5
     t_speed, t_course, t_w = tracking_times(log, (), 3.0, np.pi / 4)
     assert t_speed < 1.0 and t_course < 200.0 and t_w < 60.0
+    vel = ned_velocity(log)[-1]
+    course_error = abs(np.rad2deg(np.arctan2(vel[1], vel[0])) - 45.0)
+    assert course_error < (0.25 if actuation == "auto" else 0.6)
 
 
 # --------------------------------------------------------------------------------- closed loop
@@ -301,7 +305,8 @@ def test_full_actuation_hold_faces_the_current(full_run):
 def test_underactuated_hold_and_tracking():
     """"under": tau2 = 0 always. Vessel 0 at 1.5 m/s toward North-East (psi_NSB = chi_NSB - beta
     with the low-passed measured sideslip): course within 2 deg after 199 s; vessel 1 on hold:
-    heading within 1 deg after 209 s, current estimate within 2 % after 31 s."""
+    heading within 1 deg after 209 s, current estimate within 2 % after 31 s. Course error at
+    320 s: 0.17 deg (0.76 deg without the sideslip compensation)."""
     ctrl = BacksteppingController(THESIS_VESSEL, (2,), actuation="under")
     ctrl.hold(np.array([False, True]))
     log = simulate(ctrl, np.zeros((2, 3)), np.zeros((2, 3)), 320.0,
@@ -309,6 +314,8 @@ def test_underactuated_hold_and_tracking():
     assert np.all(log["tau"][..., 1] == 0.0) and np.all(log["under"])
     t_speed, t_course, t_w = tracking_times(log, (0,), 1.5, np.pi / 4)
     assert t_speed < 60.0 and t_course < 240.0 and t_w < 60.0
+    vel = ned_velocity(log)[-1, 0]  # sideslip compensated: 0.17 deg (0.76 deg with beta = 0)
+    assert abs(np.rad2deg(np.arctan2(vel[1], vel[0])) - 45.0) < 0.4
     t_head, t_w = hold_times(log, (1,))
     assert t_head < 250.0 and t_w < 60.0
 
@@ -327,6 +334,22 @@ def test_nonlinear_model_closed_loop():
     assert t_head < 250.0 and t_w < 60.0
 
 
+def test_without_heading_rate_limit():
+    """max_turn_rate=None (the bare low-pass filter of the thesis): the yaw torque saturates for
+    most of each turn and the anti-windup carries the estimate through. Measured: course within
+    2 deg after 112 s (the turn at full torque, faster than at the default 80 % rate limit),
+    estimate within 2 % after 179 s; hold heading within 1 deg after 239 s."""
+    ctrl = BacksteppingController(THESIS_VESSEL, (2,), actuation="full", max_turn_rate=None)
+    ctrl.hold(np.array([False, True]))
+    log = simulate(ctrl, np.zeros((2, 3)), np.zeros((2, 3)), 400.0,
+                   reference=np.array([NE_1_5, [0.0, 0.0]]))
+    t_speed, t_course, t_w = tracking_times(log, (0,), 1.5, np.pi / 4)
+    assert t_course < 150.0 and t_w < 250.0
+    t_head, t_w = hold_times(log, (1,))
+    assert t_head < 300.0 and t_w < 300.0
+    assert np.sum(log["applied"][:, 1, 2] != log["tau"][:, 1, 2]) * DT > 80.0  # yaw saturated
+
+
 def test_adaptive_law_winds_up_without_anti_windup():
     """The same North-East run without the auxiliary anti-windup system: while the turn
     saturates the yaw torque the estimate of (5.7) winds up to more than 10 times |w| (measured:
@@ -338,22 +361,31 @@ def test_adaptive_law_winds_up_without_anti_windup():
 
 
 def test_auto_switch_keeps_alpha2_continuous():
-    """Accelerating from rest to 3 m/s in "auto" crosses u = 2 m/s once; alpha2 starts the
-    underactuated ODE at its filtered value, so tau1, tau3 do not jump at the switch (measured:
-    |dtau1| 8e3 N, as in the steps around it, |dtau3| 7.7e4 N m, from the change of the
-    derivative of alpha2 and of beta; a reset of alpha2 (-0.13 m/s) to 0 would change tau3 by
-    about N32 alpha2 = 1.4e6 N m)."""
+    """"auto" with a constant beta = 0.05 rad (so alpha2 = U sin beta is not 0): accelerating to
+    3 m/s crosses u = 2 m/s upward, slowing to 1 m/s crosses it back. At the first switch the
+    alpha2 ODE starts at the filtered alpha2, at the second the filter starts at the ODE state, so
+    tau does not jump (measured: |dtau3| 1.3e5 N m up, where the derivative of alpha2 changes,
+    and 1.6e3 N m down, |dtau2| 2 N down; a restart of alpha2 at 0 would change tau3 by about
+    N32 alpha2 = 1e6 N m, one at the filter's own alpha2 = U sin beta tau2 by 1e5 N)."""
     ctrl = BacksteppingController(actuation="auto")
-    ref = 3.0 * np.array([1.0, 1.0]) / np.sqrt(2.0)
-    log = simulate(ctrl, np.zeros(3), np.zeros(3), 40.0, reference=ref)
-    under = log["under"]
-    k = np.nonzero(np.diff(under.astype(int)))[0]
-    assert k.size == 1 and under[k[0] + 1]
-    k = k[0] + 1
-    jump = np.abs(log["tau"][k] - log["tau"][k - 1])
-    around = np.abs(np.diff(log["tau"][k - 5:k], axis=0)).max(axis=0)
-    assert jump[0] < 3 * around[0] and jump[2] < 1.5e5
-    assert np.all(log["applied"][k:, 1] == 0.0)
+    eta, nu = np.zeros(3), np.zeros(3)
+    taus, under = [], []
+    for k in range(600):
+        speed = 3.0 if k < 500 else 1.0
+        ctrl.set_reference(speed * np.array([1.0, 1.0]) / np.sqrt(2.0), beta=0.05)
+        tau = ctrl.control(eta, nu, DT)
+        applied = saturate_tau(tau, nu[0])
+        taus.append(tau)
+        under.append(bool(ctrl.underactuated))
+        eta, nu = rk4_step(THESIS_VESSEL, eta, nu, applied, W, DT)
+    taus, under = np.array(taus), np.array(under)
+    up, down = np.nonzero(np.diff(under.astype(int)))[0] + 1
+    assert under[up] and not under[down] and 100 < up < 500 < down
+    jump_up = np.abs(taus[up] - taus[up - 1])
+    jump_down = np.abs(taus[down] - taus[down - 1])
+    trend = np.abs(np.diff(taus[up - 5:up], axis=0)).max(axis=0)
+    assert jump_up[0] < 3 * trend[0] and jump_up[2] < 3e5
+    assert jump_down[1] < 1e3 and jump_down[2] < 1e4
 
 
 def test_batch_equals_single_vessels():

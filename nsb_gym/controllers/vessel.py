@@ -33,20 +33,29 @@ which gives :math:`\dot V_2 = -k_1 z_1^2 - z_2^T (N + K_2) z_2` (5.8). Fully act
 \beta` and :math:`\alpha_2` is the state of the ODE that makes row 2 of (5.6) give tau2 = 0. See the
 class docstring for the filters, the hold rule of 5.1.5 and the anti-windup of the adaptive law.
 
-Defaults and what they give (thesis model (5.9)-(5.10), thesis current w = (-1e4, -3e4, 0) N,
-saturation applied, controller period and RK4 step 0.1 s; measured by
-``tests/test_vessel_controller.py``). Gains: ``k1 = 1e8`` N m/rad, ``K2 = diag(3.5e6, 4.6e6,
-1.1e9)`` (about 1/s times the diagonal of M), ``Gamma = diag(1e6, 1e6, 1e8)``, filter time constant
-5 s, auxiliary-system anti-windup. From rest heading North:
+Defaults (thesis model (5.9)-(5.10), thesis current w = (-1e4, -3e4, 0) N, saturate_tau applied,
+controller period and RK4 step 0.1 s; measured by ``tests/test_vessel_controller.py``):
+``k1 = 1e8`` N m/rad, ``K2 = diag(1.05e6, 1.4e6, 3.3e8)`` (0.3/s times the diagonal of M),
+``Gamma = diag(2e5, 2e5, 2e7)``, reference filter time constant 5 s, heading reference rate limit
+0.8 x :func:`steady_turn_rate` = 0.0061 rad/s (0.35 deg/s), sideslip low-pass 20 s, auxiliary
+anti-windup. (A larger K2 slows the estimate, whose rate is about Gamma / (N + K2); Gamma = 1e6
+makes the hold heading, which follows w_hat, hunt.) Times after which the error stays within 2 %
+(speed, estimate) or 2 deg (course; 1 deg for the hold heading), vessels from rest heading North:
 
-* 1.5 m/s toward North-East, ``"full"``: speed within 2 % of 1.5 m/s and course within 2 deg of
-  45 deg after about 110 s (yaw is slow: the saturated torque 3.5e6 N m against N33 = 1.85e8 N m s
-  turns the vessel at about 1 deg/s at most); current estimate within 2 % of w after about 70 s.
-* hold (zero velocity, bow against the estimated current, 5.1.5), ``"full"``: heading within
-  1 deg of atan2(3e4, 1e4) = 71.6 deg after about 190 s, current estimate within 2 % after 190 s;
-  ``"under"``: within 2 % / 1 deg after about 320 s.
-* cruise at 3 m/s with a turn from North to North-East, ``"auto"`` (underactuated throughout, the
-  applied sway force exactly 0): course within 2 deg after about 330 s.
+* 1.5 m/s toward North-East, ``"full"``: speed 28 s, course 141 s, estimate 31 s; ``"under"``
+  (tau2 = 0, sideslip compensated): course 199 s. The turn is what takes time: at full yaw torque
+  (3.5e6 N m) this vessel turns at 0.44 deg/s at most, the sway it drags included.
+* hold (5.1.5): heading 71.6 deg (into the current) after 210 s, ``"full"`` and ``"under"``;
+  estimate 31 s; the vessel drifts 25 m during the turn, then stays put on surge thrust alone.
+* cruise from 3 m/s North to 3 m/s North-East: ``"auto"`` (underactuated throughout, applied
+  tau2 exactly 0): course 171 s; ``"full"`` (its sway force clipped to 0): 139 s, 0.4 deg offset.
+* nonlinear model (C(nu) + D in plant and controller): course 144 s, hold heading 210 s.
+* ``max_turn_rate=None`` (the bare filter): the turn at full torque gives the course in 112 s, but
+  the estimate needs 179 s and the hold heading 239 s.
+* ``anti_windup="none"`` (the plain (5.7)): during the first turn the estimate winds up to 130
+  times |w| and has not recovered after 250 s.
+* RK4 at 0.1 s against solve_ivp (rtol 1e-10) over 100 s of piecewise-constant tau: position
+  error 1.5e-10 of the distance travelled, velocity errors below 3e-9 of their range.
 """
 
 from __future__ import annotations
@@ -159,6 +168,7 @@ class VesselModel:
         M: (3, 3) inertia with added mass (symmetric positive definite), SI.
         N: (3, 3) linear hydrodynamic matrix (N + N^T positive definite), SI.
         nonlinear: add the Coriolis/centripetal term C(nu) nu of (2.16).
+        M_inv: the inverse of M (derived, read-only).
     """
 
     M: np.ndarray = field(default_factory=lambda: THESIS_M)
@@ -300,8 +310,25 @@ def steady_turn_rate(model: VesselModel, tau3_max: float = TAU_MAX[2], fraction:
 
 
 # -------------------------------------------------------------------------------- controller
+def _scalar(x, name: str, unit: str, zero: bool = False) -> float:
+    """A finite scalar > 0 (>= 0 with ``zero``), or :class:`InvalidInput` naming ``name``."""
+    bound = ">= 0" if zero else "> 0"
+    try:
+        val = float(x)
+    except (TypeError, ValueError):
+        raise InvalidInput(f"{name}: expected a finite value {bound} {unit}, got {x!r}") from None
+    if not (math.isfinite(val) and (val >= 0 if zero else val > 0)):
+        raise InvalidInput(f"{name}: expected a finite value {bound} {unit}, got {x!r}")
+    return val
+
+
 def _gain3(x, name: str) -> np.ndarray:
-    g = np.asarray(x, dtype=np.float64)
+    """3 positive diagonal gains (a scalar is repeated), or :class:`InvalidGain`."""
+    try:
+        g = np.asarray(x, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InvalidGain(f"{name}: expected a positive scalar or 3 positive diagonal gains, "
+                          f"got {x!r}") from None
     if g.ndim == 0:
         g = np.full(3, float(g))
     if g.shape != (3,) or not np.isfinite(g).all() or (g <= 0).any():
@@ -315,43 +342,54 @@ class BacksteppingController:
 
     Per control period (:meth:`control`):
 
-    1. Reference filter. psi_NSB and the body velocity reference a = U_NSB (cos beta, sin beta) go
-       through critically damped second-order low-pass filters of time constant
-       ``filter_time_constant`` T (x'' = (target - x)/T^2 - 2 x'/T, discretized exactly for a
-       target held over dt). The filtered psi_NSB, its first and second derivatives, the filtered
-       a and its derivative are what enters (5.4)-(5.6); so d(alpha)/dt is exact for the filtered
-       reference: d(alpha3)/dt = psi_NSB'' - (r - psi_NSB') uses the measured yaw rate (dz1/dt = r
-       - psi_NSB'), no differentiation of measured states. A vessel's filters start at its
-       measured state (psi, r, u, v) at its first :meth:`control` after :meth:`reset` (no bump).
+    1. Reference filters. psi_NSB goes through a critically damped second-order low-pass filter
+       of time constant T = ``filter_time_constant`` whose rate is limited to R =
+       ``max_turn_rate``: x'' = 2/T (clip((target - x)/(2T), +-R) - x') (the linear filter
+       x'' = (target - x)/T^2 - 2 x'/T while the rate demand is below R); the body velocity
+       reference a = U_NSB (cos beta, sin beta) through the linear one. Both are advanced exactly
+       for a target held over dt. The thesis takes the derivatives of psi_NSB from a low-pass
+       filter; the rate limit (``max_turn_rate=None`` removes it) is ours: (5.4) asks a yaw rate
+       of 1 rad/s per rad of heading error, and this vessel turns at 0.44 deg/s at full torque,
+       so with the bare filter the yaw torque saturates for most of every turn. The filtered
+       psi_NSB, its two derivatives, the filtered a and its derivative enter (5.4)-(5.6), so
+       d(alpha)/dt is exact for the filtered reference and uses no derivative of a measurement:
+       d(alpha3)/dt = psi_NSB'' - (r - psi_NSB') with the measured yaw rate (dz1/dt = r -
+       psi_NSB'). The filters start at the measured state (psi, r, u, v) at a vessel's first
+       :meth:`control` after :meth:`reset`.
     2. z1 = wrap(psi - psi_NSB), alpha3 = psi_NSB' - z1 (5.4), alpha1 = filtered U cos beta.
        alpha2: ``"full"``: filtered U sin beta. ``"under"``: the state of
        M22 alpha2' = -(M21 alpha1' + M23 alpha3' + N2. alpha - (R^T w_hat)_2 - K2_22 (v - alpha2)),
-       i.e. row 2 of (5.6) = 0, integrated exactly over dt with its other terms held; tau2 is then
+       i.e. row 2 of (5.6) = 0, advanced exactly over dt with its other terms held; tau2 is then
        0 (set exactly). ``"auto"``: "full" while the sway limit is positive at the measured surge
-       speed (|u| < ``sway_speeds[1]``), "under" otherwise; at a switch to "under" the alpha2 state
-       starts at the filtered alpha2, at a switch back the alpha2 filter starts at the state and
-       its derivative, so alpha2 is continuous.
+       speed (|u| < ``sway_speeds[1]``, 2 m/s), "under" from there on (no hysteresis); at a
+       switch to "under" the alpha2 state starts at the filtered alpha2, at a switch back the
+       alpha2 filter starts at the state and its derivative, so alpha2 is continuous.
     3. z2 = nu - alpha; tau = M alpha' + N alpha - R^T w_hat - h k1 z1 - K2 z2 (5.6), with
-       C(nu) + D in place of N for a nonlinear model (C skew-symmetric, so (5.8) still holds).
+       C(nu) + D in place of N for a nonlinear model (C is skew-symmetric, so (5.8) still holds).
     4. Adaptive law (5.7), explicit Euler over dt: w_hat += dt Gamma R(psi) e. With
-       ``anti_windup="none"``, e = z2 (the thesis). With ``"auxiliary"`` (default), e = z2 - zeta
-       where M zeta' = -(N + K2) zeta + (sat(tau) - tau) (implicit Euler; sat = :func:`saturate_tau`
-       at the measured u with this controller's limits, which must be the caller's): zeta is the
-       part of z2 caused by the actuator limits, so e obeys the unsaturated error dynamics
-       M e' = -(N + K2) e + R^T (w - w_hat) - h k1 z1 and the estimate does not wind up while a
-       turn saturates the yaw torque.
+       ``anti_windup="none"``, e = z2 (the thesis). With ``"auxiliary"`` (default), e = z2 - zeta,
+       where (zeta1, zeta) follow the error dynamics driven by the saturation alone,
+       zeta1' = -zeta1 + zeta_3, M zeta' = -(N + K2) zeta - h k1 zeta1 + (sat(tau) - tau)
+       (RK4 over dt; sat = :func:`saturate_tau` at the measured u with this controller's limits,
+       which must be the caller's). Then (z1 - zeta1, e, w - w_hat) obeys exactly the unsaturated
+       error system of 5.1.3, whose Lyapunov function (5.8) decreases, and the estimate does not
+       wind up while a turn saturates the yaw torque or the sway thruster.
 
     References (:meth:`set_reference`): U_NSB = |v_NSB|, chi_NSB = atan2(v_y, v_x), psi_NSB =
     chi_NSB - beta; below ``min_speed`` (0.05 m/s) the previous heading reference is kept (the
     heading at the first control if there is none). The heading target is unwrapped relative to the
     filtered psi_NSB (target = psi_f + wrap(psi_NSB - psi_f)), so the filter never sees a 2 pi
-    jump and turns the short way. beta = None means 0: heading along the course and no sway
-    reference, the natural choice of a fully actuated vessel; pass the measured sideslip
-    (:func:`sideslip`) for an underactuated one, whose sway is not controlled.
+    jump and turns the short way. ``beta=None`` (the default): 0 for a vessel controlled as fully
+    actuated (heading along the course, no sway reference), and for one controlled as
+    underactuated, whose sway is not controlled, the measured sideslip atan2(v, u) (0 below
+    ``min_speed``) low-passed with time constant ``sideslip_time_constant`` (20 s): the raw
+    measurement closes a loop (a turn drags sway, the sideslip moves psi_NSB further) that made
+    the course oscillate by +-5 deg at 1.5 m/s. An explicit beta is used as given.
 
     Hold (5.1.5, :meth:`hold`): velocity reference 0 and heading reference against the estimated
-    current, psi_d = atan2(-w_hat_y, -w_hat_x), refreshed every period (kept while
-    |w_hat_xy| < ``hold_min_force``); :meth:`release` returns to the last :meth:`set_reference`.
+    current, psi_d = atan2(-w_hat_y, -w_hat_x), refreshed every period (the previous heading is
+    kept while |w_hat_xy| < ``hold_min_force``); :meth:`release` returns to the last
+    :meth:`set_reference`.
 
     Args:
         model: the :class:`VesselModel` (assumed known exactly, as in the thesis).
@@ -361,6 +399,9 @@ class BacksteppingController:
         Gamma: 3 diagonal adaptation gains of (5.7) (N/m, N/m, N m/rad).
         actuation: "full", "under" or "auto".
         filter_time_constant: T of the reference filters, s.
+        max_turn_rate: rate limit R of the heading reference, rad/s; "auto": 0.8 x
+            :func:`steady_turn_rate` (model, tau_max[2]); None: no limit.
+        sideslip_time_constant: low-pass of the measured sideslip (underactuated, beta=None), s.
         w_hat0: initial current estimate (3,) or (*shape, 3), NED.
         anti_windup: "auxiliary" or "none" (see 4.).
         min_speed: speed below which the heading reference is kept, m/s.
@@ -385,21 +426,16 @@ class BacksteppingController:
             raise InvalidInput(f"actuation: expected one of {ACTUATIONS}, got {actuation!r}")
         if anti_windup not in ANTI_WINDUP:
             raise InvalidInput(f"anti_windup: expected one of {ANTI_WINDUP}, got {anti_windup!r}")
-        k1 = np.asarray(k1, dtype=np.float64)
-        if k1.ndim != 0 or not np.isfinite(k1) or k1 <= 0:
+        try:
+            k1 = float(k1)
+        except (TypeError, ValueError):
+            raise InvalidGain(f"k1: expected a positive finite scalar, got {k1!r}") from None
+        if not (math.isfinite(k1) and k1 > 0):
             raise InvalidGain(f"k1: expected a positive finite scalar, got {k1!r}")
-        T = float(filter_time_constant)
-        if not (math.isfinite(T) and T > 0):
-            raise InvalidInput(f"filter_time_constant: expected > 0 s, got "
-                               f"{filter_time_constant!r}")
-        Tb = float(sideslip_time_constant)
-        if not (math.isfinite(Tb) and Tb > 0):
-            raise InvalidInput(f"sideslip_time_constant: expected > 0 s, got "
-                               f"{sideslip_time_constant!r}")
-        self.sideslip_time_constant = Tb
-        for name, val in (("min_speed", min_speed), ("hold_min_force", hold_min_force)):
-            if not (math.isfinite(float(val)) and float(val) >= 0):
-                raise InvalidInput(f"{name}: expected a finite value >= 0, got {val!r}")
+        T = _scalar(filter_time_constant, "filter_time_constant", "s")
+        Tb = _scalar(sideslip_time_constant, "sideslip_time_constant", "s")
+        min_speed = _scalar(min_speed, "min_speed", "m/s", zero=True)
+        hold_min_force = _scalar(hold_min_force, "hold_min_force", "N", zero=True)
         tau_max = _as_array(tau_max, "tau_max", shape=(3,))
         if (tau_max < 0).any():
             raise InvalidInput(f"tau_max: limits must be >= 0, got {tau_max}")
@@ -412,20 +448,20 @@ class BacksteppingController:
                 raise InvalidInput(f"max_turn_rate: expected > 0 rad/s, 'auto' or None, got "
                                    f"{max_turn_rate!r}")
         self._max_turn_rate = max_turn_rate
-        Minv = model.M_inv
-        self._aux_rate = (1.0 + float(np.abs(Minv @ (model.N + np.diag(_gain3(K2, "K2"))))
-                                      .sum(axis=1).max())
-                          + float(k1) * float(np.abs(Minv[:, 2]).max()))
         self.model = model
         self.shape = shape
-        self.k1 = float(k1)
+        self.k1 = k1
         self.K2 = _gain3(K2, "K2")
         self.Gamma = _gain3(Gamma, "Gamma")
         self.actuation = actuation
         self.anti_windup = anti_windup
         self.filter_time_constant = T
-        self.min_speed = float(min_speed)
-        self.hold_min_force = float(hold_min_force)
+        self.sideslip_time_constant = Tb
+        self.min_speed = min_speed
+        self.hold_min_force = hold_min_force
+        Minv = model.M_inv  # rate bound of the anti-windup system (its RK4 substeps)
+        self._aux_rate = (1.0 + float(np.abs(Minv @ (model.N + np.diag(self.K2))).sum(axis=1).max())
+                          + k1 * float(np.abs(Minv[:, 2]).max()))
         self.tau_max = tuple(float(t) for t in tau_max)
         self.sway_speeds = (float(sway_speeds[0]), float(sway_speeds[1]))
         w0 = _as_array(w_hat0, "w_hat0")
@@ -496,8 +532,9 @@ class BacksteppingController:
     def set_reference(self, velocity_ned, beta=None) -> None:
         """Set the NSB planar velocity ``velocity_ned`` (*shape, 2), m/s in NED, and the sideslip
         ``beta`` (*shape,) rad: U_NSB = |v|, chi_NSB = atan2(v_y, v_x), psi_NSB = chi_NSB - beta.
-        ``beta=None``: 0 for a vessel controlled as fully actuated, the measured sideslip
-        (:func:`sideslip`) for one controlled as underactuated, evaluated at each :meth:`control`.
+        ``beta=None``: 0 for a vessel controlled as fully actuated, the low-passed measured
+        sideslip for one controlled as underactuated (see the class docstring), evaluated at each
+        :meth:`control`.
         Below ``min_speed`` the previous heading reference is kept. Used from the next control."""
         v = _as_array(velocity_ned, "velocity_ned", shape=self.shape + (2,))
         b = np.full(self.shape, np.nan) if beta is None else _as_array(beta, "beta",
@@ -568,7 +605,7 @@ class BacksteppingController:
     def control(self, eta, nu, dt) -> np.ndarray:
         """One maneuvering-control period of length ``dt`` s at the measured ``eta``, ``nu``
         (*shape, 3); returns the unsaturated tau (*shape, 3), to be clipped with
-        :func:`saturate_tau`."""
+        ``saturate_tau(tau, nu[..., 0])`` (the anti-windup assumes exactly that clipping)."""
         S3 = self.shape + (3,)
         eta = _as_array(eta, "eta", shape=S3)
         nu = _as_array(nu, "nu", shape=S3)
