@@ -144,8 +144,8 @@ class VesselFleetConfig(GroundConfig):
     actuator_lag: float = 0.0  # s, first-order lag of the applied forces
     maneuver_period: float | None = None  # s, maneuvering-controller period; None: every sub-step
     heading_gain: float = 1.0e8  # k1 of (5.3), N m / rad
-    velocity_gains: tuple = (3.5e6, 4.6e6, 1.1e9)  # K2 of (5.6)
-    adaptation_gains: tuple = (1.0e6, 1.0e6, 1.0e8)  # Gamma of (5.7)
+    velocity_gains: tuple = (1.05e6, 1.4e6, 3.3e8)  # K2 of (5.6): 0.3 /s x diag M
+    adaptation_gains: tuple = (2.0e5, 2.0e5, 2.0e7)  # Gamma of (5.7)
     reference_filter: float = 5.0  # s, time constant of the reference low-pass filters
     turn_slowdown: bool = True  # surge reference cut to its component along the heading (ours)
 
