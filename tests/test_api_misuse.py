@@ -12,7 +12,7 @@ from nsb_gym.envs.registry import MISSIONS, load
 
 @pytest.mark.parametrize("mission", list(MISSIONS))
 def test_gymnasium_env_misuse(mission):
-    env = load(mission).GymEnv(duration=0.3)
+    env = load(mission).GymEnv(duration=0.3, dt=0.1)  # 3 steps (the vessels default to 1 s)
     n = env.n_robots
     with pytest.raises(RuntimeError, match=r"step\(\) called before reset\(\)"):
         env.step(np.zeros(2 * n))

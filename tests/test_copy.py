@@ -26,7 +26,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 import nsb_gym  # noqa: E402,F401
-from nsb_gym.envs.registry import MISSIONS, load  # noqa: E402
+from nsb_gym.envs.registry import BATCH_ONLY, MISSIONS, load  # noqa: E402
 
 STEPS = 200
 POINTS = (37, 135, 175)
@@ -98,10 +98,10 @@ class _Vector:
         return False
 
 
-def _record(api, env, noises, start, outputs, points, copies):
-    """Step ``env`` from ``start``, appending outputs; at each step of ``points`` (before it is
-    taken) put the copies of ``env`` in ``copies``."""
-    for t in range(start, STEPS):
+def _record(api, env, noises, start, outputs, points, copies, steps=STEPS):
+    """Step ``env`` from ``start`` to ``steps``, appending outputs; at each step of ``points``
+    (before it is taken) put the copies of ``env`` in ``copies``."""
+    for t in range(start, steps):
         if t in points:
             copies.extend((t, kind, f(env)) for kind, f in COPIES.items())
         out = env.step(api.action(env, noises[t]))
@@ -115,25 +115,27 @@ def _record(api, env, noises, start, outputs, points, copies):
 def test_a_copy_continues_bit_for_bit(name, variant, api):
     env = api.make(name, variant)
     env.reset(seed=11)
+    # the vessels (1 s steps, 10 RK4 sub-steps each) copy at step 37 only, over 60 steps
+    steps, copy_points = (60, (37,)) if name in BATCH_ONLY else (STEPS, POINTS)
     noises = np.random.default_rng(5).uniform(-1, 1, (STEPS,) + tuple(api.shape(env)))
     # a first pass finds the first step after 37 with cached contacts (if any)
     probe = api.make(name, variant)
     probe.reset(seed=11)
     contact_step = None
-    for t in range(STEPS):
+    for t in range(steps):
         if t > POINTS[0] and _arbiters(probe) > 0:
             contact_step = t
             break
         if api.done(probe.step(api.action(probe, noises[t]))):
             break
-    points = set(POINTS) | ({contact_step} if contact_step is not None else set())
+    points = set(copy_points) | ({contact_step} if contact_step is not None else set())
     outputs, copies = [], []
-    _record(api, env, noises, 0, outputs, points, copies)
+    _record(api, env, noises, 0, outputs, points, copies, steps)
     assert copies, "the episode ended before the first copy point"
     for t, kind, c in copies:
         assert type(c) is type(env)
         got = []
-        _record(api, c, noises, t, got, set(), [])
+        _record(api, c, noises, t, got, set(), [], steps)
         assert len(got) == len(outputs) - t, f"{kind} at step {t}: episode length differs"
         for k, (a, b) in enumerate(zip(outputs[t:], got, strict=True)):
             assert _same(a, b), f"{kind} copy made at step {t} differs at step {t + k}"
@@ -146,7 +148,9 @@ class _GymPush(_Gym):
         return noise.reshape(-1).astype(np.float32)
 
 
-@pytest.mark.parametrize("name", list(MISSIONS))
+# the ground missions (a vessel needs minutes to reach anything it can touch; the replay is the
+# same code for every mission, and the vessels' copies are checked above)
+@pytest.mark.parametrize("name", [n for n in MISSIONS if n not in BATCH_ONLY])
 def test_a_copy_made_in_contact_continues_bit_for_bit(name):
     """Copies made while Pymunk holds cached contacts (arbiters, warm-start impulses, bias
     velocities) continue exactly: at five contact steps of a run into the walls."""

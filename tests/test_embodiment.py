@@ -31,7 +31,10 @@ def test_embodiment_fields_are_checked_at_construction(kw, match):
 
 
 def test_drive_selects_the_embodiment():
-    assert set(EMBODIMENTS) == {"unicycle", "holonomic"}
+    assert set(EMBODIMENTS) == {"unicycle", "holonomic", "vessel"}
+    # a ground mission has no vessel fields: "vessel" is refused at construction
+    with pytest.raises(ValueError, match=r"drive: expected one of \['holonomic', 'unicycle'\]"):
+        load("rigid_formation").VectorEnv(num_envs=2, drive="vessel")
     for drive, cls in (("unicycle", Khepera), ("holonomic", HolonomicDisc)):
         venv = load("rigid_formation").VectorEnv(num_envs=2, drive=drive)
         assert type(venv.sim.embodiment) is cls

@@ -45,8 +45,31 @@ RANDOM_START = [("barycenter_variance", v) for v in ("fixed", "schedule", "hard"
     [("rigid_formation", "open")] + [("escort", v) for v in ("thesis", "static", "hard")]
 
 
+#: defaults the generic tests give a mission whose own would break their step counts: they
+#: assume the ground missions' 0.1 s control period (the vessel fleet's is 1 s)
+_TEST_DEFAULTS = {"vessel_fleet": {"dt": 0.1}}
+
+
+class _Module:
+    """A mission module whose constructors take :data:`_TEST_DEFAULTS` (kwargs still win)."""
+
+    def __init__(self, name):
+        self._m, self._kw = load(name), _TEST_DEFAULTS.get(name, {})
+
+    def __getattr__(self, attr):
+        f = getattr(self._m, attr)
+        if attr in ("parallel_env", "env", "GymEnv") and self._kw:
+            return lambda **k: f(**{**self._kw, **k})
+        return f
+
+
 def _module(name):
-    return load(name)
+    return _Module(name)
+
+
+def _make(name, **kwargs):
+    """``gym.make`` of mission ``name`` with :data:`_TEST_DEFAULTS`."""
+    return gym.make(MISSIONS[name], **{**_TEST_DEFAULTS.get(name, {}), **kwargs})
 
 
 def _variants(name):
@@ -85,7 +108,7 @@ def _rollout_parallel(env, seed, until=None, actions_fn=None):
 # ---------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("name,variant", VARIANT_CASES)
 def test_gymnasium_check_env(name, variant):
-    env = gym.make(_gym_id(name), variant=variant)
+    env = _make(name, variant=variant)
     raw = env.unwrapped
     assert raw.spec is not None  # so check_env also runs the render checks of every render mode
     assert set(raw.metadata["render_modes"]) == {"human", "rgb_array"}
@@ -99,7 +122,7 @@ def test_gymnasium_check_env(name, variant):
 @pytest.mark.parametrize("render_mode", ["rgb_array", "human"])
 @pytest.mark.parametrize("name", NAMES)
 def test_gymnasium_check_env_with_render_mode(name, render_mode):
-    env = gym.make(_gym_id(name), render_mode=render_mode, duration=2.0)
+    env = _make(name, render_mode=render_mode, duration=2.0)
     with warnings.catch_warnings(record=True) as rec:
         warnings.simplefilter("always")
         gym_check_env(env.unwrapped, skip_close_check=False)
@@ -112,7 +135,7 @@ def test_sb3_check_env(name, variant):
     pytest.importorskip("stable_baselines3")
     from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
-    env = gym.make(_gym_id(name), variant=variant)
+    env = _make(name, variant=variant)
     with warnings.catch_warnings(record=True) as rec:
         warnings.simplefilter("always")
         sb3_check_env(env.unwrapped, warn=True)
@@ -217,7 +240,7 @@ def test_parallel_spaces_match_observations(name, opts):
 @pytest.mark.parametrize("opts", OPTION_SETS)
 @pytest.mark.parametrize("name", NAMES)
 def test_gym_spaces_match_observations(name, opts):
-    env = gym.make(_gym_id(name), duration=3.0, **opts)
+    env = _make(name, duration=3.0, **opts)
     raw = env.unwrapped
     assert env.observation_space.shape == (raw.n_robots * raw.obs_dim,)
     assert env.action_space.shape == (2 * raw.n_robots,) and env.action_space.dtype == np.float32
@@ -285,7 +308,7 @@ def test_different_seed_different_start(name, variant):
 def test_gym_full_episode_determinism(name, variant):
     traces = []
     for _ in range(2):
-        env = gym.make(_gym_id(name), variant=variant, duration=5.0)
+        env = _make(name, variant=variant, duration=5.0)
         env.action_space.seed(0)
         obs, info = env.reset(seed=3)
         trace = [(obs, info)]
@@ -328,7 +351,7 @@ def test_parallel_bad_actions_raise(name):
 
 @pytest.mark.parametrize("name", NAMES)
 def test_gym_bad_actions_raise(name):
-    env = gym.make(_gym_id(name), duration=3.0)
+    env = _make(name, duration=3.0)
     env.reset(seed=0)
     n = env.unwrapped.n_robots
     for a, msg in [(np.zeros(2 * n + 1, np.float32), r"expected shape"),
@@ -347,7 +370,7 @@ def test_gym_bad_actions_raise(name):
 @pytest.mark.parametrize("name", NAMES)
 def test_bad_constructor_arguments_raise(name):
     m = _module(name)
-    for ctor in (m.parallel_env, m.env, m.GymEnv, lambda **k: gym.make(_gym_id(name), **k)):
+    for ctor in (m.parallel_env, m.env, m.GymEnv, lambda **k: _make(name, **k)):
         with pytest.raises(ValueError, match="bogus_option"):
             ctor(bogus_option=1)
         with pytest.raises(ValueError, match=r"variant.*'no_such_variant'"):
@@ -385,7 +408,7 @@ def test_pickle_and_deepcopy(name, kind):
     m = _module(name)
     make = {"parallel": lambda: m.parallel_env(duration=3.0, render_mode="rgb_array"),
             "gym": lambda: m.GymEnv(duration=3.0, render_mode="rgb_array"),
-            "gym_make": lambda: gym.make(_gym_id(name), duration=3.0, render_mode="rgb_array"),
+            "gym_make": lambda: _make(name, duration=3.0, render_mode="rgb_array"),
             "aec": lambda: m.env(duration=3.0, render_mode="rgb_array")}[kind]
     env = make()
     env.reset(seed=5)
@@ -479,7 +502,7 @@ def test_parallel_truncation_after_duration(name):
 
 @pytest.mark.parametrize("name", NAMES)
 def test_gym_truncation_after_duration(name):
-    env = gym.make(_gym_id(name), duration=1.0)
+    env = _make(name, duration=1.0)
     env.reset(seed=0)
     for k in range(1, 11):
         _, _, term, trunc, _ = env.step(env.unwrapped.expert_action())
@@ -503,7 +526,7 @@ def _check_info(info, name):
 def test_properties_and_info(name):
     m = _module(name)
     par = m.parallel_env(duration=3.0)
-    cen = gym.make(_gym_id(name), duration=3.0)
+    cen = _make(name, duration=3.0)
     _, infos = par.reset(seed=0)
     _, ginfo = cen.reset(seed=0)
     for env in (par, cen.unwrapped):

@@ -266,6 +266,7 @@ def test_env_0_is_the_single_env_bit_for_bit(mission):
         _, r, _, _, info = v.step(a)
         _, r1, _, _, i1 = s.step(a[0])
         assert i1["collisions"] == 0
-        np.testing.assert_array_equal(v.positions[0][v.alive[0]], s.unwrapped.sim.true_positions,
-                                      err_msg=f"step {t}")
+        sp = s.unwrapped.positions  # (n_active, 2) of the single core, (n, 2) of a B = 1 view
+        sp = sp[v.alive[0]] if sp.shape[0] == v.alive.shape[1] else sp
+        np.testing.assert_array_equal(v.positions[0][v.alive[0]], sp, err_msg=f"step {t}")
         assert abs(r[0] - r1) <= 1e-12  # the error norms are summed in another order

@@ -26,8 +26,8 @@ def _views(name):
 @pytest.mark.parametrize("name", NAMES)
 def test_the_gym_view_replays_env_0_of_the_batched_env(name):
     _, gym_env = _views(name)
-    env = gym_env(duration=3.0)
-    vec = load(name).VectorEnv(num_envs=1, duration=3.0)
+    env = gym_env(duration=3.0, dt=0.1)  # 30 steps in every mission (the vessels' dt is 1 s)
+    vec = load(name).VectorEnv(num_envs=1, duration=3.0, dt=0.1)
     o1, _ = env.reset(seed=4)
     o2, _ = vec.reset(seed=4)
     assert np.array_equal(o1, o2[0])
@@ -46,8 +46,8 @@ def test_the_gym_view_replays_env_0_of_the_batched_env(name):
 @pytest.mark.parametrize("name", NAMES)
 def test_the_views_pass_the_checkers(name):
     raw_env, gym_env = _views(name)
-    check_env(gym_env(duration=2.0), skip_render_check=True)
-    parallel_api_test(raw_env(duration=2.0), num_cycles=30)
+    check_env(gym_env(duration=2.0, dt=0.1), skip_render_check=True)
+    parallel_api_test(raw_env(duration=2.0, dt=0.1), num_cycles=30)
 
 
 # module attributes, so that pickle finds the classes by reference

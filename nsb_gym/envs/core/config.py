@@ -109,8 +109,9 @@ class GroundConfig:
             v = getattr(self, name)
             _check(np.isfinite(v) and v > 0, f"{name}: must be finite and > 0, got {v!r}")
         _check(self.n_substeps >= 1, f"n_substeps: must be >= 1, got {self.n_substeps}")
-        _check(self.drive in EMBODIMENTS,
-               f"drive: expected one of {sorted(EMBODIMENTS)}, got {self.drive!r}")
+        # the embodiments whose own fields this config has (a ground mission has no vessel)
+        drives = sorted(k for k, e in EMBODIMENTS.items() if all(hasattr(self, f) for f in e.RULES))
+        _check(self.drive in drives, f"drive: expected one of {drives}, got {self.drive!r}")
         _check(self.position_noise >= 0 and self.heading_noise >= 0, "position_noise/heading_noise: must be >= 0")
         _check(self.command_period is None or self.command_period > 0, "command_period: must be > 0 or None")
         _check(0 <= self.packet_loss < 1, f"packet_loss: must be in [0, 1), got {self.packet_loss}")

@@ -315,9 +315,8 @@ class Vessel(Embodiment):
         return scale[:, None] * self.current
 
     def _reference(self, velocity, heading):
-        from ...controllers.vessel import sideslip
-
-        beta = sideslip(self.nu) if self.cfg.actuation != "full" else None
+        # beta None: the controller takes 0 while fully actuated and its low-passed measured
+        # sideslip while underactuated (BacksteppingController.set_reference)
         if self.cfg.turn_slowdown:
             # the speed along the current heading: a vessel that must turn first does not run
             # off at full speed the wrong way (kept above 0.06 m/s so the course still counts)
@@ -326,7 +325,7 @@ class Vessel(Embodiment):
                 np.maximum(U, 1e-12)
             f = np.maximum(np.maximum(c, 0.0), np.minimum(1.0, 0.06 / np.maximum(U, 1e-12)))
             velocity = velocity * f[..., None]
-        self.ctrl.set_reference(velocity, beta)
+        self.ctrl.set_reference(velocity, None)
 
     def substeps(self, old, first, heading, dt, k):
         from ...controllers.vessel import rk4_step, saturate_tau

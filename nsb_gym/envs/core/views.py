@@ -7,7 +7,8 @@ one code path, the batched one, for all three APIs. Conventions are the ground m
 
 * :class:`BatchGymEnv`: one centralized agent; action ``Box(-1, 1, (d n,))`` with ``d`` the
   embodiment's ``action_dim`` (robot i at ``[d i, d i + d)``), observation the n agents' rows
-  concatenated; ``info`` the env's entries as Python scalars and arrays (no ``_key`` masks).
+  concatenated; ``info`` the env's entries as Python scalars and arrays (no ``_key`` masks, and
+  no per-robot ``alive``: the ``alive`` property has it, as in the ground missions' env).
   ``reset(seed=s)`` seeds the environment's generator with ``s`` (the batched env's env 0 with
   the same seed replays it). Stepping after truncation raises (call ``reset``).
 * :class:`BatchParallelEnv`: one agent per robot (``robot_0`` ...), action ``Box(-1, 1, (d,))``,
@@ -139,7 +140,7 @@ class BatchGymEnv(_BatchViewCore, gym.Env):
         super().reset(seed=seed)
         self._record_reset([self.np_random], options)
         obs, info = self._reset_vec(self.np_random, options)
-        return obs[0], _scalar_info(info)
+        return obs[0], self._gym_info(info)
 
     def step(self, action):
         """Apply the stacked actions of all robots ((d n,) or (n, d))."""
@@ -150,7 +151,14 @@ class BatchGymEnv(_BatchViewCore, gym.Env):
         if not np.isfinite(a).all():
             raise ValueError("action: contains NaN or inf")
         obs, rew, term, trunc, info = self._step_vec(a.reshape(-1))
-        return obs[0], float(rew[0]), bool(term[0]), bool(trunc[0]), _scalar_info(info)
+        return obs[0], float(rew[0]), bool(term[0]), bool(trunc[0]), self._gym_info(info)
+
+    @staticmethod
+    def _gym_info(info):
+        # the ground missions' Gymnasium info has no per-robot "alive" (the property has it)
+        out = _scalar_info(info)
+        out.pop("alive", None)
+        return out
 
     def _replay(self, record) -> None:
         self._np_random = self._generator(record["rng"][0])

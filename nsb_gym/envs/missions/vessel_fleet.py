@@ -23,7 +23,7 @@ Tasks, highest priority first (5.1.5)
 
 Variants
     ``"fjord"`` (default, scenario A, Figs. 5.8-5.9): a bottleneck (two coasts as segments,
-    220 m apart at the narrows) and a small point obstacle after it.
+    320 m apart at the narrows) and a small point obstacle after it.
     ``"obstacle_field"`` (scenario B, Figs. 5.10-5.11): a field of point obstacles on the way.
     ``"hard"``: "fjord" with GPS noise (2 m, 1 deg), a current whose magnitude varies slowly
     (+-30 %, period 600 s) and is not constant, and a first-order actuator lag (2 s).
@@ -58,11 +58,11 @@ from ..core.supervisor import ObstacleLevels
 __all__ = ["VesselFleetConfig", "VesselFleetBatch", "v_offsets", "FJORD_SEGMENTS",
            "FJORD_POINTS", "FIELD_POINTS", "minimum_jerk"]
 
-#: scenario A: the two coasts of the bottleneck, (a, b) m in NED (220 m apart at the narrows)
-FJORD_SEGMENTS = (((250.0, -450.0), (380.0, -110.0)), ((380.0, -110.0), (470.0, -110.0)),
-                  ((470.0, -110.0), (600.0, -450.0)),
-                  ((250.0, 450.0), (380.0, 110.0)), ((380.0, 110.0), (470.0, 110.0)),
-                  ((470.0, 110.0), (600.0, 450.0)))
+#: scenario A: the two coasts of the bottleneck, (a, b) m in NED (320 m apart at the narrows)
+FJORD_SEGMENTS = (((250.0, -500.0), (380.0, -160.0)), ((380.0, -160.0), (470.0, -160.0)),
+                  ((470.0, -160.0), (600.0, -500.0)),
+                  ((250.0, 500.0), (380.0, 160.0)), ((380.0, 160.0), (470.0, 160.0)),
+                  ((470.0, 160.0), (600.0, 500.0)))
 #: scenario A: the small obstacle after the bottleneck
 FJORD_POINTS = ((660.0, -40.0),)
 #: scenario B: the field of point obstacles
