@@ -71,8 +71,15 @@ def run_expert(mission: str, variant: str | None = None, method: str = "nsb", se
         tr.positions.append(env.positions)
         tr.errors.append(dict(info["task_errors"]))
         sb = getattr(env.scenario, "sigma_b", None)
+        if hasattr(env.scenario, "reference"):  # a moving barycenter (the vessel fleet)
+            sb = env.scenario.reference(np.array([env.sim_time]))[0][0]
         tr.barycenter_desired.append(np.array(sb if sb is not None else snap.ball, float))
-        tr.extra.append(_extra(env, snap))
+        if "current_estimate" in info:  # the vessel fleet: Figs. 5.9, 5.11-5.12
+            tr.extra.append({"current": np.asarray(info["current_estimate"], float),
+                             "current_true": np.asarray(env.config.current, float),
+                             "headings": np.asarray(info["headings"], float)})
+        else:
+            tr.extra.append(_extra(env, snap))
         if record_every and k % record_every == 0:
             tr.frames.append(env.render())
         tr.info = info
@@ -93,6 +100,8 @@ def plot_trace(tr: Trace, path: str, title: str = ""):
     import matplotlib.pyplot as plt
 
     t = np.asarray(tr.times)
+    if tr.extra and "current" in tr.extra[0]:
+        return _plot_fleet(tr, path, title, plt)
     fig, ax = plt.subplots(2, 2, figsize=(10, 8))
     n = max(len(p) for p in tr.positions)
     for i in range(n):
@@ -127,6 +136,45 @@ def plot_trace(tr: Trace, path: str, title: str = ""):
         ax[1, 1].plot(t, [e[name] for e in tr.errors], label=name)
     ax[1, 1].set(xlabel="t [s]", title="d) task errors by priority")
     ax[1, 1].legend(fontsize=7)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _plot_fleet(tr: Trace, path: str, title: str, plt):
+    """The vessel fleet's figure (Figs. 5.9, 5.11-5.12): a) paths (North up, East right), b) the
+    barycenter against its trajectory, c) task errors, d) the current estimate against the
+    truth, e) the headings."""
+    t = np.asarray(tr.times)
+    fig, ax = plt.subplots(2, 3, figsize=(14, 8))
+    P = np.array(tr.positions)  # (T, n, 2) NED
+    for i in range(P.shape[1]):
+        ax[0, 0].plot(P[:, i, 1], P[:, i, 0], lw=0.8)
+        ax[0, 0].plot(P[-1, i, 1], P[-1, i, 0], "ko", ms=3)
+    bary = P.mean(axis=1)
+    ax[0, 0].plot(bary[:, 1], bary[:, 0], "k-", lw=2, label="barycenter")
+    ax[0, 0].set(xlabel="e [m]", ylabel="n [m]", title="a) paths", aspect="equal")
+    bd = np.array(tr.barycenter_desired)
+    for k, c in enumerate("br"):
+        ax[0, 1].plot(t, bary[:, k], c, label=f"sigma_b,{'ne'[k]}")
+        ax[0, 1].plot(t, bd[:, k], c + "--", label=f"sigma_b,d,{'ne'[k]}")
+    ax[0, 1].set(xlabel="t [s]", ylabel="[m]", title="b) barycenter")
+    ax[0, 1].legend(fontsize=7)
+    for name in tr.errors[0]:
+        ax[0, 2].plot(t, [e[name] for e in tr.errors], label=name)
+    ax[0, 2].set(xlabel="t [s]", ylabel="[m]", title="c) task errors by priority")
+    ax[0, 2].legend(fontsize=7)
+    w = np.array([e["current"] for e in tr.extra])
+    w0 = tr.extra[0]["current_true"]
+    for k, c in enumerate("brg"):
+        ax[1, 0].plot(t, w[:, k], c, label=f"w_hat,{k + 1}")
+        ax[1, 0].axhline(w0[k], color=c, ls="--", lw=0.8)
+    ax[1, 0].set(xlabel="t [s]", ylabel="[N]", title="d) current estimate (dashed: true)")
+    ax[1, 0].legend(fontsize=7)
+    ax[1, 1].plot(t, np.array([e["headings"] for e in tr.extra]), lw=0.8)
+    ax[1, 1].set(xlabel="t [s]", ylabel="[rad]", title="e) headings")
+    ax[1, 2].axis("off")
     fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

@@ -106,3 +106,20 @@ def test_v_offsets_are_a_centred_v_and_bad_options_fail_at_construction():
                 dict(velocity_gains=(1.0, -1.0, 1.0)), dict(turn_slowdown="yes")):
         with pytest.raises(ValueError, match=next(iter(bad))):
             vf.GymEnv(**bad)
+
+
+def test_the_demo_figure_of_the_fleet(tmp_path):
+    """``nsb-gym demo vessel_fleet``'s figure (paths North up, barycenter against its trajectory,
+    task errors, current estimate against the truth, headings) from a short run."""
+    pytest.importorskip("matplotlib")
+    from nsb_gym.demo import plot_trace, run_expert
+
+    tr = run_expert("vessel_fleet", duration=20.0, record_every=5, progress=False)
+    assert len(tr.times) == 20 and len(tr.frames) == 4
+    assert tr.frames[0].dtype == np.uint8 and tr.frames[0].ndim == 3
+    assert tr.extra[-1]["current"].shape == (3,) and tr.extra[-1]["headings"].shape == (7,)
+    ref, _ = minimum_jerk(np.array([20.0]), 700.0, (0, 0), (800, 0))
+    np.testing.assert_allclose(tr.barycenter_desired[-1], ref[0])
+    png = tmp_path / "fleet.png"
+    plot_trace(tr, str(png), title="fleet")
+    assert png.stat().st_size > 10_000
