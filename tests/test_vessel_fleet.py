@@ -123,3 +123,20 @@ def test_the_demo_figure_of_the_fleet(tmp_path):
     png = tmp_path / "fleet.png"
     plot_trace(tr, str(png), title="fleet")
     assert png.stat().st_size > 10_000
+
+
+def test_rendering_draws_north_up_with_hulls_the_current_and_a_time_stamp():
+    """The frame is taller than wide (the arena is 1,500 m North by 1,300 m East, drawn North
+    up), and the hulls, the current arrow and the time stamp change pixels."""
+    env = vf.GymEnv(render_mode="rgb_array", duration=30.0)
+    env.reset(seed=0)
+    f0 = env.render()
+    assert f0.shape[0] > f0.shape[1] and f0.dtype == np.uint8
+    for _ in range(20):
+        env.step(env.expert_action())
+    f1 = env.render()
+    assert (f1 != f0).any()  # the time stamp, the arrow and the hulls moved
+    extras = env.scenario.draw_state(env.sim, 0)
+    assert extras["text"].startswith("t = 20")
+    np.testing.assert_allclose(np.linalg.norm(extras["arrow"][1]),
+                               50.0 * np.linalg.norm(np.mean(env.sim.embodiment.ctrl.w_hat[0], 0)[:2]) / 1e4)

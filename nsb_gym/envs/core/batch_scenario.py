@@ -193,6 +193,12 @@ class BatchScenario(ABC):
         """Mission state the envs add to ``info`` (name -> (B, ...) array); default none."""
         return {}
 
+    def draw_state(self, sim, b: int) -> dict:
+        """Time-varying geometry the renderer adds for environment ``b`` of ``sim`` (the keys of
+        :meth:`draw_extras` and 'path' (k, 2), 'arrow' (origin, vector), 'text', 'hull'
+        (length, beam) m); default none."""
+        return {}
+
     def draw_extras(self, b: int) -> dict:
         """Geometry the renderer adds for environment ``b``: {'target': (2,), 'slots': (n, 2),
         'circle': (centre (2,), radius)}."""

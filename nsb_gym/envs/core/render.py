@@ -33,10 +33,15 @@ class Renderer:
         size: frame width in pixels (height follows the arena's aspect ratio).
     """
 
-    def __init__(self, arena, human=False, fps=10, size=480):
+    def __init__(self, arena, human=False, fps=10, size=480, north_up=False):
         pg = _pygame()
         self.pg = pg
         self.arena = tuple(map(float, arena))
+        #: NED frames (the vessels): x (North) drawn up, y (East) to the right
+        self.north_up = bool(north_up)
+        if self.north_up:
+            x0, y0, x1, y1 = self.arena
+            self.arena = (y0, x0, y1, x1)
         w = self.arena[2] - self.arena[0]
         h = self.arena[3] - self.arena[1]
         self.scale = size / w
@@ -50,6 +55,8 @@ class Renderer:
         self.surface = pg.Surface(self.size)
 
     def _px(self, p):
+        if self.north_up:
+            p = (p[1], p[0])
         x = (p[0] - self.arena[0]) * self.scale
         y = (self.arena[3] - p[1]) * self.scale
         return int(round(x)), int(round(y))
@@ -74,9 +81,21 @@ class Renderer:
         lay, snap = sim.layout, sim.true_snap
         a = snap.alive[b]
         ball = None if snap.ball is None else snap.ball[b]
+        extras = dict(scenario.draw_extras(b))
+        extras.update(scenario.draw_state(sim, b))
         return self._frame(lay.points, lay.point_radius, lay.segments, lay.segment_radius,
-                           scenario.draw_extras(b), ball, lay.ball or 0.0, snap.positions[b][a],
+                           extras, ball, lay.ball or 0.0, snap.positions[b][a],
                            snap.headings[b][a], scenario.safety_radius, sim.cfg.robot_radius)
+
+    def _hull(self, q, t, length, beam):
+        """A hull outline (a pointed pentagon, ``length`` x ``beam`` m) at ``q`` heading ``t``."""
+        c, s_ = np.cos(t), np.sin(t)
+        local = np.array([[0.5 * length, 0.0], [0.2 * length, 0.5 * beam],
+                          [-0.5 * length, 0.5 * beam], [-0.5 * length, -0.5 * beam],
+                          [0.2 * length, -0.5 * beam]])
+        pts = q + local @ np.array([[c, s_], [-s_, c]])
+        self.pg.draw.polygon(self.surface, _ROBOT, [self._px(v) for v in pts])
+        self.pg.draw.polygon(self.surface, _BARY, [self._px(v) for v in pts], 1)
 
     def _frame(self, points, point_radius, segments, segment_radius, extras, ball, ball_radius,
                p, th, safe, rr):
@@ -95,12 +114,29 @@ class Renderer:
             pg.draw.circle(s, _SLOT, self._px(c), self._r(r), 1)
         if ball is not None:
             pg.draw.circle(s, _BALL, self._px(ball), self._r(ball_radius))
+        if "path" in extras and len(extras["path"]) > 1:
+            pg.draw.lines(s, _SLOT, False, [self._px(q) for q in extras["path"]], 1)
+        hull = extras.get("hull")
         for q, t in zip(p, th):
             if safe:
                 pg.draw.circle(s, (235, 200, 170), self._px(q), self._r(safe / 2), 1)
+            if hull is not None:
+                self._hull(q, t, *hull)
+                continue
             pg.draw.circle(s, _ROBOT, self._px(q), self._r(rr))
             tip = q + rr * np.array([np.cos(t), np.sin(t)])
             pg.draw.line(s, _BARY, self._px(q), self._px(tip), 2)
+        if "arrow" in extras:  # e.g. the current: (origin (2,), vector (2,)) m
+            o, v = (np.asarray(x, float) for x in extras["arrow"])
+            a0, a1 = self._px(o), self._px(o + v)
+            pg.draw.line(s, _TARGET, a0, a1, 2)
+            pg.draw.circle(s, _TARGET, a1, 3)
+        if "text" in extras:  # e.g. a time stamp
+            if not pg.font.get_init():
+                pg.font.init()
+            font = getattr(self, "_font", None) or pg.font.Font(None, 18)
+            self._font = font
+            s.blit(font.render(str(extras["text"]), True, _BARY), (6, 6))
         if "target" in extras:
             tx, ty = self._px(extras["target"])
             pg.draw.line(s, _TARGET, (tx - 6, ty - 6), (tx + 6, ty + 6), 2)

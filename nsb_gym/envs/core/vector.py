@@ -240,7 +240,8 @@ class NSBVectorEnv(ReplayCopy, VectorEnv):
             from .render import Renderer
 
             self._renderer = Renderer(self.scenario.arena(), human=self.render_mode == "human",
-                                      fps=round(1.0 / self.config.dt))
+                                      fps=round(1.0 / self.config.dt),
+                                      north_up=getattr(self.scenario, "north_up", False))
         return self._renderer.draw_batch(self.sim, self.scenario, self.render_env)
 
     def close_extras(self, **kwargs):

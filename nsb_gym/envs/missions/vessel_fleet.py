@@ -257,7 +257,22 @@ class VesselFleetBatch(BatchScenario):
         ``headings`` (B, n) rad (NED, from North toward East)."""
         return {"holding": self.holding.copy(), "headings": sim.true_headings.copy()}
 
+    #: the renderer draws North up, East to the right (NED)
+    north_up = True
+
     def draw_extras(self, b):
-        """The barycenter's goal and the final slots."""
-        g = np.asarray(self.cfg.goal, float)
-        return {"target": g, "slots": g + self.v}
+        """The barycenter's goal, the final slots, the planned barycenter path and the hulls
+        (40 m x 12 m outlines)."""
+        cfg = self.cfg
+        g = np.asarray(cfg.goal, float)
+        t = np.linspace(0.0, cfg.trajectory_time, 30)
+        path, _ = minimum_jerk(t, cfg.trajectory_time, cfg.start, cfg.goal)
+        return {"target": g, "slots": g + self.v, "path": path, "hull": (40.0, 12.0)}
+
+    def draw_state(self, sim, b):
+        """The estimated current as an arrow from the fleet's barycenter (50 m per 1e4 N) and a
+        time stamp."""
+        w = sim.embodiment.ctrl.w_hat[b].mean(axis=0)
+        p = sim.true_snap.positions[b][sim.true_snap.alive[b]]
+        return {"arrow": (p.mean(axis=0), 50.0 * w[:2] / 1e4),
+                "text": f"t = {sim.time[b]:.0f} s" + ("  holding" if self.holding[b] else "")}
