@@ -26,7 +26,7 @@ def test_gymnasium_and_pettingzoo_checkers():
 
 
 def test_sb3_checker():
-    sb3 = pytest.importorskip("stable_baselines3")
+    pytest.importorskip("stable_baselines3")
     from stable_baselines3.common.env_checker import check_env as sb3_check
 
     sb3_check(vf.GymEnv(duration=20.0), warn=False)

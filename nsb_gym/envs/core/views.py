@@ -212,7 +212,7 @@ class BatchParallelEnv(_BatchViewCore, ParallelEnv):
         obs, info = self._reset_vec(self._rng, options)
         self.agents = list(self.possible_agents)
         self._obs = obs[0].reshape(self.n_robots, self.obs_dim)
-        return dict(zip(self.agents, self._obs.copy())), self._infos(_scalar_info(info))
+        return dict(zip(self.agents, self._obs.copy(), strict=True)), self._infos(_scalar_info(info))
 
     def _action_matrix(self, actions) -> np.ndarray:
         if not isinstance(actions, dict):
@@ -245,7 +245,7 @@ class BatchParallelEnv(_BatchViewCore, ParallelEnv):
         rewards = dict.fromkeys(agents, float(rew[0])) if per is None else \
             {ag: float(per[0, i]) for i, ag in enumerate(agents)}
         infos = self._infos(_scalar_info(info))
-        out = (dict(zip(agents, self._obs.copy())), rewards,
+        out = (dict(zip(agents, self._obs.copy(), strict=True)), rewards,
                dict.fromkeys(agents, bool(term[0])), dict.fromkeys(agents, bool(trunc[0])), infos)
         if term[0] or trunc[0]:
             self.agents = []
