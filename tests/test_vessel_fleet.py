@@ -140,3 +140,23 @@ def test_rendering_draws_north_up_with_hulls_the_current_and_a_time_stamp():
     assert extras["text"].startswith("t = 20")
     np.testing.assert_allclose(np.linalg.norm(extras["arrow"][1]),
                                50.0 * np.linalg.norm(np.mean(env.sim.embodiment.ctrl.w_hat[0], 0)[:2]) / 1e4)
+
+
+def test_astern_option_backs_a_slow_vessel_along_a_course_behind_it():
+    """With ``astern=True`` a vessel at rest heading North, commanded 0.5 m/s South, goes
+    astern (negative surge) and keeps its heading; without it, it turns (and its surge stays
+    >= 0)."""
+    south = np.tile([-1.0 / 6.0, 0.0], 7).astype(np.float32)  # 0.5 m/s South
+    out = {}
+    for astern in (True, False):
+        env = vf.GymEnv(variant="obstacle_field", astern=astern, start_noise=0.0, duration=60.0,
+                        end_hold=False)
+        env.reset(seed=0)
+        h0 = env.headings.copy()
+        for _ in range(60):
+            _, _, _, _, info = env.step(south)
+        out[astern] = (info["body_velocities"][:, 0], np.abs(env.headings - h0))
+    u, turn = out[True]
+    assert (u < -0.2).all() and (turn < np.deg2rad(10)).all()
+    u, turn = out[False]
+    assert (u > -1e-3).all() and (turn > np.deg2rad(10)).all()

@@ -529,14 +529,19 @@ class BacksteppingController:
             setattr(self, name, np.where(m3, 0.0, getattr(self, name)))
         self._w_hat = np.where(m3, self._w_hat0, self._w_hat)
 
-    def set_reference(self, velocity_ned, beta=None) -> None:
+    def set_reference(self, velocity_ned, beta=None, reverse=None) -> None:
         """Set the NSB planar velocity ``velocity_ned`` (*shape, 2), m/s in NED, and the sideslip
         ``beta`` (*shape,) rad: U_NSB = |v|, chi_NSB = atan2(v_y, v_x), psi_NSB = chi_NSB - beta.
         ``beta=None``: 0 for a vessel controlled as fully actuated, the low-passed measured
         sideslip for one controlled as underactuated (see the class docstring), evaluated at each
         :meth:`control`.
-        Below ``min_speed`` the previous heading reference is kept. Used from the next control."""
+        Below ``min_speed`` the previous heading reference is kept. Used from the next control.
+        ``reverse`` (*shape,) bool (None: none): those vessels go astern, stern first along the
+        course: psi_NSB = chi_NSB + pi - beta and the surge reference -U (our extension; the
+        thesis' vessels always go ahead)."""
         v = _as_array(velocity_ned, "velocity_ned", shape=self.shape + (2,))
+        self._rev = np.zeros(self.shape, dtype=bool) if reverse is None else self._mask(
+            reverse, "reverse")
         b = np.full(self.shape, np.nan) if beta is None else _as_array(beta, "beta",
                                                                         shape=self.shape)
         self._U_ref = np.hypot(v[..., 0], v[..., 1])
@@ -646,8 +651,14 @@ class BacksteppingController:
         if np.isnan(beta).any():
             beta = np.where(np.isnan(beta), np.where(under, self._beta_f, 0.0), beta)
         U = self._U_ref
-        psi_ref = np.where(U < self.min_speed, self._psi_ref, self._chi_ref - beta)
-        a_target = U[..., None] * np.stack([np.cos(beta), np.sin(beta)], axis=-1)
+        rev = getattr(self, "_rev", None)
+        if rev is not None and rev.any():  # astern: stern first along the course, surge -U
+            chi = np.where(rev, self._chi_ref + np.pi, self._chi_ref)
+            Us = np.where(rev, -U, U)
+        else:
+            chi, Us = self._chi_ref, U
+        psi_ref = np.where(U < self.min_speed, self._psi_ref, chi - beta)
+        a_target = Us[..., None] * np.stack([np.cos(beta), np.sin(beta)], axis=-1)
         wh = self._w_hat
         held = self._held
         if held.any():

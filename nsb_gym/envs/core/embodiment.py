@@ -242,7 +242,7 @@ class Vessel(Embodiment):
                  current_period=positive(), actuator_lag=real(0.0),
                  maneuver_period=optional(positive()), heading_gain=positive(),
                  velocity_gains=_triple(positive()), adaptation_gains=_triple(positive()),
-                 reference_filter=positive(), turn_slowdown=boolean())
+                 reference_filter=positive(), turn_slowdown=boolean(), astern=boolean())
 
     def __init__(self, cfg, n_envs, n):
         super().__init__(cfg, n_envs, n)
@@ -270,6 +270,7 @@ class Vessel(Embodiment):
         self.tau_ctrl = np.zeros((self.B, self.n, 3))  # the controller's last (saturated) output
         self.cmd = np.zeros((self.B, self.n, self.action_dim))  # the latched command
         self._new = np.zeros((self.B, self.n, self.action_dim))  # latched, applied at `first`
+        self._astern = np.zeros((self.B, self.n), dtype=bool)  # vessels going astern
         self.times = None  # (B, k) sub-step times, set by the sim before substeps()
         self.expert_velocity = None  # (B, n, 2): the NSB expert's, set by the sim ("force")
 
@@ -300,6 +301,7 @@ class Vessel(Embodiment):
         self.nu[mask] = 0.0
         self.tau[mask] = 0.0
         self.tau_ctrl[mask] = 0.0
+        self._astern[mask] = False
         self.ctrl.reset(mask)
 
     def hold(self, mask):
@@ -317,6 +319,21 @@ class Vessel(Embodiment):
     def _reference(self, velocity, heading):
         # beta None: the controller takes 0 while fully actuated and its low-passed measured
         # sideslip while underactuated (BacksteppingController.set_reference)
+        reverse = None
+        if self.cfg.astern:
+            # go astern when the course is far behind a slow vessel (ours: turning on the spot
+            # drifts it sideways, the sway coupling beats the tunnel thruster); back ahead once
+            # the course is within 60 deg of the bow
+            chi = np.arctan2(velocity[..., 1], velocity[..., 0])
+            err = np.abs((chi - heading + np.pi) % (2 * np.pi) - np.pi)
+            slow = np.abs(self.nu[..., 0]) < 0.5
+            self._astern = np.where(self._astern, err > np.deg2rad(60.0),
+                                    slow & (err > np.deg2rad(120.0)))
+            reverse = self._astern
+            heading = np.where(reverse, heading + np.pi, heading)  # the stern leads
+            U = np.hypot(velocity[..., 0], velocity[..., 1])
+            cap = np.where(reverse, np.minimum(1.0, 1.0 / np.maximum(U, 1e-12)), 1.0)
+            velocity = velocity * cap[..., None]  # astern at 1 m/s at most
         if self.cfg.turn_slowdown:
             # the speed along the current heading: a vessel that must turn first does not run
             # off at full speed the wrong way (kept above 0.06 m/s so the course still counts)
@@ -325,7 +342,7 @@ class Vessel(Embodiment):
                 np.maximum(U, 1e-12)
             f = np.maximum(np.maximum(c, 0.0), np.minimum(1.0, 0.06 / np.maximum(U, 1e-12)))
             velocity = velocity * f[..., None]
-        self.ctrl.set_reference(velocity, None)
+        self.ctrl.set_reference(velocity, None, reverse)
 
     def substeps(self, old, first, heading, dt, k):
         from ...controllers.vessel import rk4_step, saturate_tau

@@ -148,6 +148,7 @@ class VesselFleetConfig(GroundConfig):
     adaptation_gains: tuple = (2.0e5, 2.0e5, 2.0e7)  # Gamma of (5.7)
     reference_filter: float = 5.0  # s, time constant of the reference low-pass filters
     turn_slowdown: bool = True  # surge reference cut to its component along the heading (ours)
+    astern: bool = False  # a slow vessel whose course is far behind goes astern (ours)
 
 
 #: the "hard" realism of a vessel: GPS noise, a varying current, actuator lag (the ground
