@@ -160,3 +160,17 @@ def test_astern_option_backs_a_slow_vessel_along_a_course_behind_it():
     assert (u < -0.2).all() and (turn < np.deg2rad(10)).all()
     u, turn = out[False]
     assert (u > -1e-3).all() and (turn > np.deg2rad(10)).all()
+
+
+@pytest.mark.parametrize("rule, first_avoids_robots", [("statics_first", False),
+                                                        ("vessels_first", True)])
+def test_obstacle_rule_orders_the_two_obstacle_levels(rule, first_avoids_robots):
+    env = vf.GymEnv(obstacle_rule=rule, duration=5.0)
+    env.reset(seed=0)
+    stack = env.scenario.stack(env.sim.snap)
+    first, second = stack[0][0], stack[1][0]
+    assert first.avoid_robots is first_avoids_robots and second.avoid_robots is not first_avoids_robots
+    env.step(env.expert_action())
+    default = vf.GymEnv(duration=5.0)
+    default.reset(seed=0)
+    assert len(default.scenario.stack(default.sim.snap)) == 3  # closest first: one level

@@ -52,7 +52,7 @@ import numpy as np
 from ...controllers import Barycenter, RigidFormation
 from ..core.batch_scenario import BatchScenario, Layout, batch_norm
 from ..core.config import GroundConfig
-from ..core.fields import boolean, point, positive, real
+from ..core.fields import boolean, choice, point, positive, real
 from ..core.supervisor import ObstacleLevels
 
 __all__ = ["VesselFleetConfig", "VesselFleetBatch", "v_offsets", "FJORD_SEGMENTS",
@@ -104,7 +104,8 @@ class VesselFleetConfig(GroundConfig):
                  trajectory_time=positive(), v_spacing=positive(), v_half_angle=positive(),
                  start_noise=real(0.0), end_hold=boolean(), hold_barycenter=positive(),
                  hold_formation=positive(), success_barycenter=positive(),
-                 success_formation=positive())
+                 success_formation=positive(),
+                 obstacle_rule=choice("closest", "statics_first", "vessels_first"))
     n_robots: int = 7
     duration: float = 1200.0
     dt: float = 1.0  # s, the NSB supervisor's period
@@ -149,6 +150,9 @@ class VesselFleetConfig(GroundConfig):
     reference_filter: float = 5.0  # s, time constant of the reference low-pass filters
     turn_slowdown: bool = True  # surge reference cut to its component along the heading (ours)
     astern: bool = False  # a slow vessel whose course is far behind goes astern (ours)
+    # "closest" (the thesis' closest first, with obstacle_levels), or one level for the
+    # environment's obstacles and one for the other vessels: "statics_first", "vessels_first"
+    obstacle_rule: str = "closest"
 
 
 #: the "hard" realism of a vessel: GPS noise, a varying current, actuator lag (the ground
@@ -175,10 +179,23 @@ class VesselFleetBatch(BatchScenario):
         self._points = np.asarray(FIELD_POINTS if field else FJORD_POINTS, float)
         self._segments = np.zeros((0, 2, 2)) if field else np.asarray(FJORD_SEGMENTS, float)
         self.levels = ObstacleLevels(cfg, points=self._points, segments=self._segments)
+        self._obstacle_rows = self._split_levels() if cfg.obstacle_rule != "closest" else None
         self.barycenter = Barycenter(gain=cfg.gain_barycenter)
         self.formation = RigidFormation(gain=cfg.gain_formation)
         self.v = v_offsets(cfg.n_robots, cfg.v_spacing, cfg.v_half_angle)
         self.holding = np.zeros(self.n_envs, dtype=bool)
+
+    def _split_levels(self):
+        """Two obstacle levels, one for the environment's obstacles and one for the other vessels,
+        in the order ``obstacle_rule`` names (see the config)."""
+        from ...controllers import ObstacleAvoidance
+
+        cfg = self.cfg
+        common = dict(safe_distance=cfg.safe_distance, gain=cfg.gain_obstacle)
+        statics = ObstacleAvoidance(self._points, self._segments, avoid_robots=False, **common)
+        vessels = ObstacleAvoidance(None, None, avoid_robots=True, **common)
+        pair = [statics, vessels] if cfg.obstacle_rule == "statics_first" else [vessels, statics]
+        return [(t, None) for t in pair]
 
     def layout(self):
         """The arena, the point obstacles (radius 10 m) and the coasts (radius 2 m)."""
@@ -205,7 +222,8 @@ class VesselFleetBatch(BatchScenario):
         """Obstacles, barycenter (with its reference velocity fed forward), V formation."""
         B = snap.positions.shape[0]
         pb, vb = self.reference(snap.time)
-        return self.levels.rows() + [
+        rows = self.levels.rows() if self._obstacle_rows is None else self._obstacle_rows
+        return rows + [
             (self.barycenter, pb, vb),
             (self.formation, np.broadcast_to(self.v.reshape(-1), (B, self.v.size)))]
 
