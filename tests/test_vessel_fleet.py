@@ -174,3 +174,18 @@ def test_obstacle_rule_orders_the_two_obstacle_levels(rule, first_avoids_robots)
     default = vf.GymEnv(duration=5.0)
     default.reset(seed=0)
     assert len(default.scenario.stack(default.sim.snap)) == 3  # closest first: one level
+
+
+def test_slowdown_power_cuts_the_surge_when_the_course_is_off_the_bow():
+    """A course 60 deg off the bow: the surge reference is cos(60) = 0.5 of the speed with the
+    default power 1, and 0.5 ** 3 with power 3, so the vessel runs slower."""
+    a = np.tile([1.5 * np.cos(np.pi / 3) / 3.0, 1.5 * np.sin(np.pi / 3) / 3.0], 7)
+    speeds = {}
+    for power in (1.0, 3.0):
+        env = vf.GymEnv(variant="obstacle_field", slowdown_power=power, start_noise=0.0,
+                        duration=20.0, end_hold=False)
+        env.reset(seed=0)
+        for _ in range(20):
+            _, _, _, _, info = env.step(a.astype(np.float32))
+        speeds[power] = info["body_velocities"][:, 0].mean()
+    assert speeds[3.0] < 0.6 * speeds[1.0]

@@ -242,7 +242,8 @@ class Vessel(Embodiment):
                  current_period=positive(), actuator_lag=real(0.0),
                  maneuver_period=optional(positive()), heading_gain=positive(),
                  velocity_gains=_triple(positive()), adaptation_gains=_triple(positive()),
-                 reference_filter=positive(), turn_slowdown=boolean(), astern=boolean())
+                 reference_filter=positive(), turn_slowdown=boolean(), astern=boolean(),
+                 slowdown_power=positive())
 
     def __init__(self, cfg, n_envs, n):
         super().__init__(cfg, n_envs, n)
@@ -340,7 +341,8 @@ class Vessel(Embodiment):
             U = np.hypot(velocity[..., 0], velocity[..., 1])
             c = (velocity[..., 0] * np.cos(heading) + velocity[..., 1] * np.sin(heading)) / \
                 np.maximum(U, 1e-12)
-            f = np.maximum(np.maximum(c, 0.0), np.minimum(1.0, 0.06 / np.maximum(U, 1e-12)))
+            f = np.maximum(np.maximum(c, 0.0) ** float(self.cfg.slowdown_power),
+                           np.minimum(1.0, 0.06 / np.maximum(U, 1e-12)))
             velocity = velocity * f[..., None]
         self.ctrl.set_reference(velocity, None, reverse)
 

@@ -150,6 +150,7 @@ class VesselFleetConfig(GroundConfig):
     reference_filter: float = 5.0  # s, time constant of the reference low-pass filters
     turn_slowdown: bool = True  # surge reference cut to its component along the heading (ours)
     astern: bool = False  # a slow vessel whose course is far behind goes astern (ours)
+    slowdown_power: float = 1.0  # turn_slowdown's factor: cos(course - heading) ** power
     # "closest" (the thesis' closest first, with obstacle_levels), or one level for the
     # environment's obstacles and one for the other vessels: "statics_first", "vessels_first"
     obstacle_rule: str = "closest"
