@@ -7,6 +7,9 @@ same run; and two bare-Pymunk floors with the same circles and 10 sub-steps: the
 read and velocities set through ``pymunk.batch`` once per control step) and the one our drive
 model needs (velocities set every sub-step, as the unicycle turns within the period).
 
+The simulated-seconds column is the NSB-expert rate times the control period (0.1 s for the ground
+missions, 1 s for the vessel fleet). The batched rates of every mission are in ``bench_vector.py``.
+
 Every rate is the best of ``--repeats`` back-to-back timing windows of ``--steps`` steps (the
 machine is shared, so the best window is the least disturbed one). The last columns are the
 issue's bare-Pymunk floor over the NSB-expert rate (the goal: at most 5), the same for the
@@ -53,7 +56,7 @@ def bench_env(mission, n, expert, steps, repeats=1):
 
     for _ in range(5):
         env.step(act())
-    return n_robots, _best_rate(lambda: env.step(act()), steps, repeats)
+    return n_robots, _best_rate(lambda: env.step(act()), steps, repeats), env.dt
 
 
 def bench_mpe(n, steps, repeats=1):
@@ -121,21 +124,21 @@ def main():
     ap.add_argument("--sizes", type=int, nargs="+", default=[50, 200, 1000])
     args = ap.parse_args()
     rows = [(m, None) for m in MISSIONS] + [("barycenter_variance", n) for n in args.sizes]
-    print("| mission | robots | NSB expert (steps/s) | random (steps/s) | MPE2 simple_spread (steps/s) "
+    print("| mission | robots | NSB expert (steps/s) | NSB expert (sim s / wall s) | random (steps/s) | MPE2 simple_spread (steps/s) "
           "| bare Pymunk, issue's floor (steps/s) | bare Pymunk, set every sub-step (steps/s) "
           "| floor / NSB | sub-step floor / NSB | NSB / MPE2 |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     reps = args.repeats
     for mission, n in rows:
         steps = args.steps if (n or 6) <= 200 else max(20, args.steps // 10)
-        n_r, sps_e = bench_env(mission, n, True, steps, reps)
-        _, sps_r = bench_env(mission, n, False, steps, reps)
+        n_r, sps_e, dt = bench_env(mission, n, True, steps, reps)
+        _, sps_r, _ = bench_env(mission, n, False, steps, reps)
         mpe = bench_mpe(n_r, max(10, steps // (1 + n_r // 10)), reps if n_r <= 200 else 1)
         floor = bench_pymunk(n_r, steps, reps, every_substep=False)
         sub = bench_pymunk(n_r, steps, reps)
         mpe_s = f"{mpe:.0f}" if mpe is not None else "not installed"
         vs_mpe = f"{sps_e / mpe:.1f}x" if mpe else "n/a"
-        print(f"| {mission} | {n_r} | {sps_e:.0f} | {sps_r:.0f} | {mpe_s} | {floor:.0f} | {sub:.0f} | "
+        print(f"| {mission} | {n_r} | {sps_e:.0f} | {sps_e * dt:.0f} | {sps_r:.0f} | {mpe_s} | {floor:.0f} | {sub:.0f} | "
               f"{floor / sps_e:.1f} | {sub / sps_e:.1f} | {vs_mpe} |", flush=True)
 
 

@@ -29,6 +29,7 @@ class Trace:
     extra: list = field(default_factory=list)
     frames: list = field(default_factory=list)
     info: dict = field(default_factory=dict)
+    layout: dict = field(default_factory=dict)
 
 
 def _extra(env, snap):
@@ -54,6 +55,9 @@ def run_expert(mission: str, variant: str | None = None, method: str = "nsb", se
     env.reset(seed=seed)
     tr = Trace()
     steps = env.config.max_steps
+    if hasattr(env.scenario, "route"):  # MANET: the walls, the base, the goals
+        sc = env.scenario
+        tr.layout = {"walls": sc._walls, "base": sc.base, "route": sc.route}
     bar = None
     if progress:
         try:
@@ -74,7 +78,11 @@ def run_expert(mission: str, variant: str | None = None, method: str = "nsb", se
         if hasattr(env.scenario, "reference"):  # a moving barycenter (the vessel fleet)
             sb = env.scenario.reference(np.array([env.sim_time]))[0][0]
         tr.barycenter_desired.append(np.array(sb if sb is not None else snap.ball, float))
-        if "current_estimate" in info:  # the vessel fleet: Figs. 5.9, 5.11-5.12
+        if "chain" in info:  # MANET: Figs. 5.15-5.16
+            tr.extra.append({"robot": np.asarray(env.robot_position, float),
+                             "chain": np.asarray(info["chain"]), "hops": int(info["hops"]),
+                             "connected": bool(info["connected"])})
+        elif "current_estimate" in info:  # the vessel fleet: Figs. 5.9, 5.11-5.12
             tr.extra.append({"current": np.asarray(info["current_estimate"], float),
                              "current_true": np.asarray(env.config.current, float),
                              "headings": np.asarray(info["headings"], float)})
@@ -102,6 +110,8 @@ def plot_trace(tr: Trace, path: str, title: str = ""):
     t = np.asarray(tr.times)
     if tr.extra and "current" in tr.extra[0]:
         return _plot_fleet(tr, path, title, plt)
+    if tr.extra and "chain" in tr.extra[0]:
+        return _plot_manet(tr, path, title, plt)
     fig, ax = plt.subplots(2, 2, figsize=(10, 8))
     n = max(len(p) for p in tr.positions)
     for i in range(n):
@@ -181,17 +191,57 @@ def _plot_fleet(tr: Trace, path: str, title: str, plt):
     plt.close(fig)
 
 
+def _plot_manet(tr: Trace, path: str, title: str, plt):
+    """MANET's figure (Figs. 5.15-5.16): six snapshots of the antennas (red, numbered), the robot
+    (blue), the base (star), the goals (x), the walls and the virtual chain; then the hop count
+    and the bridge over time, and the task errors."""
+    t = np.asarray(tr.times)
+    lay = tr.layout
+    fig, ax = plt.subplots(2, 4, figsize=(16, 8))
+    picks = np.linspace(0, len(t) - 1, 6).round().astype(int)
+    for a, k in zip(ax.flat[:6], picks, strict=True):
+        for w in lay["walls"]:
+            a.plot(w[:, 0], w[:, 1], color="0.3", lw=2)
+        P = np.asarray(tr.positions[k])
+        rob = tr.extra[k]["robot"]
+        ch = [int(c) for c in tr.extra[k]["chain"] if c >= 0 and c < len(P)]
+        line = np.vstack([lay["base"]] + [P[c] for c in ch])
+        a.plot(line[:, 0], line[:, 1], "-", color="0.6", lw=0.8)
+        a.plot(P[:, 0], P[:, 1], "o", color="tab:red", ms=4)
+        for i, q in enumerate(P):
+            a.annotate(str(i + 1), q, fontsize=6, xytext=(2, 2), textcoords="offset points")
+        a.plot(*rob, "o", color="tab:blue", ms=6)
+        a.plot(*lay["base"], "k*", ms=10)
+        a.plot(lay["route"][:, 0], lay["route"][:, 1], "kx")
+        ok = "" if tr.extra[k]["connected"] else " (no bridge)"
+        a.set(title=f"t = {t[k]:.1f} s{ok}", aspect="equal", xlabel="x [m]", ylabel="y [m]")
+    hops = np.array([e["hops"] for e in tr.extra])
+    ax[1, 2].plot(t, hops, "k-", label="hops base -> robot")
+    ax[1, 2].plot(t, np.array([e["connected"] for e in tr.extra], float), "g-", label="bridge")
+    ax[1, 2].set(xlabel="t [s]", title="hops and bridge (5.15)")
+    ax[1, 2].legend(fontsize=7)
+    for name in tr.errors[0]:
+        ax[1, 3].plot(t, [e[name] for e in tr.errors], label=name)
+    ax[1, 3].set(xlabel="t [s]", ylabel="[m]", title="task errors", yscale="symlog")
+    ax[1, 3].legend(fontsize=7)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def demo(mission: str, variant: str | None = None, out: str = "demo_out", method: str = "nsb",
          seed: int = 0, fps: int = 10) -> dict:
     """Run the expert on ``mission`` and write ``<out>/<mission>_<variant>.gif`` and ``.png``."""
     import imageio.v2 as imageio
 
     os.makedirs(out, exist_ok=True)
-    tr = run_expert(mission, variant, method=method, seed=seed)
+    every = 2 if mission != "manet" else 5  # MANET runs 800-2000 steps: a frame every 1.5 s
+    tr = run_expert(mission, variant, method=method, seed=seed, record_every=every)
     name = f"{mission}_{variant or 'default'}_{method}"
     gif = os.path.join(out, name + ".gif")
     png = os.path.join(out, name + ".png")
-    imageio.mimsave(gif, tr.frames, duration=1000.0 * 2 / fps, loop=0)  # ms per frame (every 2nd step)
+    imageio.mimsave(gif, tr.frames, duration=1000.0 * 2 / fps, loop=0)  # ms per frame
     plot_trace(tr, png, title=f"{mission} ({variant or 'default'}), {method}")
     final = {k: round(v, 4) for k, v in tr.errors[-1].items()}
     return {"gif": gif, "figure": png, "final_errors": final, "collisions": tr.info["collisions"],

@@ -47,7 +47,7 @@ def test_pettingzoo_env_misuse(mission):
             env.step(bad)
     a = {ag: np.zeros(2) for ag in env.agents}
     a[env.agents[0]] = np.array([1 + 1j, 0])
-    with pytest.raises(ValueError, match=r"actions\['robot_0'\]: expected real numbers"):
+    with pytest.raises(ValueError, match=rf"actions\['{env.agents[0]}'\]: expected real numbers"):
         env.step(a)
     env.step({})  # missing agents get a zero reference (documented)
 

@@ -31,7 +31,7 @@ def test_embodiment_fields_are_checked_at_construction(kw, match):
 
 
 def test_drive_selects_the_embodiment():
-    assert set(EMBODIMENTS) == {"unicycle", "holonomic", "vessel"}
+    assert set(EMBODIMENTS) == {"unicycle", "holonomic", "vessel", "antenna"}
     # a ground mission has no vessel fields: "vessel" is refused at construction
     with pytest.raises(ValueError, match=r"drive: expected one of \['holonomic', 'unicycle'\]"):
         load("rigid_formation").VectorEnv(num_envs=2, drive="vessel")
@@ -67,3 +67,28 @@ def test_khepera_heading_control_turns_toward_the_reference():
     venv.step(a.reshape(1, -1))
     turned = np.angle(np.exp(1j * (sim.true_headings - th0)))
     assert (turned > 0.1).all(), turned  # counter-clockwise, toward the reference
+
+
+def test_antenna_slots_have_their_own_speed_limits_and_a_stopped_antenna_stays():
+    """MANET's embodiment: antennas saturate at max_speed (1.5 m/s), the robot slot at
+    robot_speed (1 m/s), per slot; a frozen antenna ignores its command; the radio gives r_max
+    = 24 m and d_max = 16 m at power 1, and r_max = 24 sqrt(2) m at power 2 (free space)."""
+    from nsb_gym.envs.core.embodiment import Antenna
+
+    venv = load("manet").VectorEnv(num_envs=2, n_robots=3, antenna_power=(1.0, 2.0, 1.0))
+    emb = venv.sim.embodiment
+    assert type(emb) is Antenna and emb.n == 4
+    np.testing.assert_allclose(emb.speed_limit, [1.5, 1.5, 1.5, 1.0])
+    np.testing.assert_allclose(emb.r_max, [24.0, 24.0 * np.sqrt(2.0), 24.0, 24.0])
+    np.testing.assert_allclose(emb.d_max, [16.0, 16.0 * np.sqrt(2.0), 16.0, 16.0])
+    u = emb.command(np.ones((2, 4, 2)))
+    np.testing.assert_allclose(np.linalg.norm(u, axis=2), [[1.5, 1.5, 1.5, 1.0]] * 2)
+    mask = np.zeros((2, 4), dtype=bool)
+    mask[1, 2] = True
+    emb.freeze(mask)
+    u = emb.command(np.ones((2, 4, 2)))
+    assert not u[1, 2].any() and u[0, 2].any()
+    emb.clear(np.ones((2, 4), dtype=bool))
+    assert not emb.frozen.any()
+    with pytest.raises(ValueError, match="drive"):
+        load("manet").VectorEnv(num_envs=1, drive="holonomic")

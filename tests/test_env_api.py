@@ -47,7 +47,7 @@ RANDOM_START = [("barycenter_variance", v) for v in ("fixed", "schedule", "hard"
 
 #: defaults the generic tests give a mission whose own would break their step counts: they
 #: assume the ground missions' 0.1 s control period (the vessel fleet's is 1 s)
-_TEST_DEFAULTS = {"vessel_fleet": {"dt": 0.1}}
+_TEST_DEFAULTS = {"vessel_fleet": {"dt": 0.1}, "manet": {"dt": 0.1, "n_substeps": 1}}
 
 
 class _Module:
@@ -332,12 +332,13 @@ def test_parallel_bad_actions_raise(name):
     env = _module(name).parallel_env(duration=3.0)
     env.reset(seed=0)
     good = env.expert_actions()
+    a0 = env.agents[0]
     bad = [
-        ({"robot_0": np.zeros(3, np.float32)}, r"shape"),
-        ({"robot_0": np.zeros((1, 2), np.float32)}, r"shape"),
-        ({"robot_0": np.float32(0.5)}, r"shape"),
-        ({"robot_0": np.array([np.nan, 0.0], np.float32)}, r"NaN"),
-        ({"robot_0": np.array([0.0, np.inf], np.float32)}, r"NaN or inf"),
+        ({a0: np.zeros(3, np.float32)}, r"shape"),
+        ({a0: np.zeros((1, 2), np.float32)}, r"shape"),
+        ({a0: np.float32(0.5)}, r"shape"),
+        ({a0: np.array([np.nan, 0.0], np.float32)}, r"NaN"),
+        ({a0: np.array([0.0, np.inf], np.float32)}, r"NaN or inf"),
         ({"robot_99": np.zeros(2, np.float32)}, r"robot_99"),
         ({"bogus": np.zeros(2, np.float32)}, r"unknown.*'bogus'"),
     ]
@@ -346,7 +347,7 @@ def test_parallel_bad_actions_raise(name):
             env.step(dict(good, **patch))
         assert env.sim_time == 0.0, "a rejected step must not advance the simulation"
     env.step(good)
-    assert env.sim_time == pytest.approx(0.1)
+    assert env.sim_time == pytest.approx(env.dt)
 
 
 @pytest.mark.parametrize("name", NAMES)

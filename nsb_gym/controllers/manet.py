@@ -327,7 +327,41 @@ def _check_chain(c: np.ndarray, name: str, n=None) -> None:
         raise InvalidInput(f"{name}: a robot appears twice in one chain")
 
 
-def virtual_chain(base, antennas, agent, r_max, previous=None, alive=None) -> VirtualChain:
+def _search_chain(q, r_nodes, alive, limit):
+    """A chain from the base through every alive antenna, by a closest-first depth-first search
+    with backtracking (at most ``limit`` node expansions), or None. ``q`` (1 + n, 2) the base and
+    the antennas, ``r_nodes`` (1 + n,) their ranges, ``alive`` (n,)."""
+    n = q.shape[0] - 1
+    d = np.hypot(q[:, None, 0] - q[None, :, 0], q[:, None, 1] - q[None, :, 1])
+    reach = d <= r_nodes[:, None]
+    order = np.argsort(d[:, 1:], axis=1, kind="stable")  # closest first, ties to the lower index
+    want = int(alive.sum())
+    used = ~alive.copy()
+    path = []
+    budget = [int(limit)]
+
+    def grow(cur):
+        if len(path) == want:
+            return True
+        if budget[0] <= 0:
+            return False
+        budget[0] -= 1
+        for j in order[cur]:
+            if used[j] or not reach[cur, 1 + j]:
+                continue
+            used[j] = True
+            path.append(int(j))
+            if grow(1 + j):
+                return True
+            used[j] = False
+            path.pop()
+        return False
+
+    return path if grow(0) else None
+
+
+def virtual_chain(base, antennas, agent, r_max, previous=None, alive=None,
+                  search: int = 0) -> VirtualChain:
     """Re-form the virtual chain of 5.2.4, batched over envs.
 
     1. From the base k_0 pick the closest antenna inside I_0, make it k_1 (current);
@@ -345,6 +379,11 @@ def virtual_chain(base, antennas, agent, r_max, previous=None, alive=None) -> Vi
             d_max instead for the operative margin of (5.12).
         previous: the chain in force, (n,) or (B, n) antenna indices NONE-padded, or None.
         alive: optional (B, n) bool: lost antennas are left out (the chain spans the alive ones).
+        search: 0 (the thesis' rule, above). > 0 (ours): where the greedy chain cannot include
+            every antenna, a closest-first depth-first search with backtracking looks for a
+            chain through all of them (at most ``search`` node expansions per env) before the
+            previous chain is kept. The greedy chain is a path that can dead-end while another
+            order spans every antenna; the search finds that order (a loop over those envs).
 
     Returns:
         :class:`VirtualChain`. Where the chain cannot be completed, ``previous`` is returned (as
@@ -363,6 +402,8 @@ def virtual_chain(base, antennas, agent, r_max, previous=None, alive=None) -> Vi
     ag = np.broadcast_to(ag, (B, 2))
     r = _per_node(r_max, B, n + 1, "r_max")
     al = as_alive(alive, (B, n))
+    if isinstance(search, bool) or not isinstance(search, (int, np.integer)) or search < 0:
+        raise InvalidInput(f"search: expected an integer >= 0 (node expansions), got {search!r}")
     prev = None if previous is None else _as_chain(previous, B, n, "previous")
     if prev is not None and prev.shape[1] != n:
         raise InvalidInput(f"previous: expected {n} entries per chain, got {prev.shape[1]}")
@@ -385,6 +426,14 @@ def virtual_chain(base, antennas, agent, r_max, previous=None, alive=None) -> Vi
         reach = np.where(has, r[envs, 1 + pick], reach)
         going = has
     reformed = ~remaining.any(axis=1)
+    if search and not reformed.all():
+        q = np.concatenate([b0[:, None, :], A], axis=1)
+        for b in np.flatnonzero(~reformed):
+            path = _search_chain(q[b], r[b], al[b], search)
+            if path is not None:
+                chain[b] = NONE
+                chain[b, :len(path)] = path
+                reformed[b] = True
     if prev is not None:
         chain = np.where(reformed[:, None], chain, prev)
     da = np.hypot(A[..., 0] - ag[:, None, 0], A[..., 1] - ag[:, None, 1])

@@ -32,6 +32,7 @@ from scipy.sparse.csgraph import connected_components
 
 from ._validate import as_alive, as_batch_positions, as_positions, as_velocities
 from .errors import InvalidInput
+from .manet import ChainConnection
 from .obstacle import KIND_ROBOT, ObstacleAvoidance
 from .tasks import AxisVariance, Barycenter, Circle, MoveToGoal, Perimeter, RigidFormation, Variance
 
@@ -461,6 +462,42 @@ def _obstacle_part(task, p, alive, state):
     return BatchPart(task, rows.any(axis=1), make)
 
 
+def _chain_part(task, p, alive, state):
+    """Rows of a :class:`~nsb_gym.controllers.manet.ChainConnection` from its batch state.
+
+    The exact rows (:meth:`ChainConnection.full_jacobian`, whatever ``owned``): the unit vector
+    r_hat on the head's columns and -r_hat on the tail's when the tail is a robot (a "pair" row),
+    alone when it is the base (a "local" row). Slots whose heads repeat in an env go to further
+    row lists (one row per robot per list), so per-env link tables need no loop over the envs.
+    """
+    s = state if state is not None and hasattr(state, "tail_robot") else \
+        task._prepare_b(p, alive, {})
+    B, n = alive.shape
+    rows = s.rows
+
+    def make():
+        m = s.m
+        rank = np.zeros((B, m), dtype=np.int64)
+        for a in range(1, m):
+            rank[:, a] = ((s.head[:, :a] == s.head[:, a:a + 1]) & rows[:, :a]).sum(axis=1)
+        u = np.stack([s.u.real, s.u.imag], axis=-1)
+        out = {"local": [], "pair": []}
+        for k in range(int(rank[rows].max(initial=-1)) + 1):
+            sel = rows & (rank == k)
+            loc, par = np.zeros((B, n, 2)), np.zeros((B, n, 2))
+            partner = np.zeros((B, n), dtype=np.int64)
+            bi, ai = np.nonzero(sel & ~s.tail_robot)
+            loc[bi, s.head[bi, ai]] = u[bi, ai]
+            bi, ai = np.nonzero(sel & s.tail_robot)
+            par[bi, s.head[bi, ai]] = u[bi, ai]
+            partner[bi, s.head[bi, ai]] = s.tail[bi, ai]
+            out["local"].append(loc)
+            out["pair"].append((par, partner))
+        return out
+
+    return BatchPart(task, rows.any(axis=1), make)
+
+
 def batch_task_part(task, p, alive, state=None, count=None) -> BatchPart:
     """The :class:`BatchPart` of ``task`` at p (B, n, 2) with alive (B, n).
 
@@ -474,6 +511,8 @@ def batch_task_part(task, p, alive, state=None, count=None) -> BatchPart:
     nonempty = count > 0
     if _unmodified(task, ObstacleAvoidance):
         return _obstacle_part(task, p, alive, state)
+    if _unmodified(task, ChainConnection):
+        return _chain_part(task, p, alive, state)
     if _unmodified(task, Barycenter):
         def make():
             e = np.where(alive, 1.0 / np.maximum(count, 1)[:, None], 0.0)

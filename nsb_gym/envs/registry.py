@@ -17,13 +17,15 @@ MISSIONS = {
     "circular_formation": "nsb_gym/CircularFormation-v0",
     "escort": "nsb_gym/Escort-v0",
     "vessel_fleet": "nsb_gym/VesselFleet-v0",
+    "manet": "nsb_gym/Manet-v0",
 }
 GYM_IDS = {v: k for k, v in MISSIONS.items()}
 #: missions whose module has the native batched ``VectorEnv`` (``gym.make_vec``'s
 #: ``vector_entry_point``); the others vectorize through Gymnasium's sync vector env
-BATCHED = ("barycenter_variance", "rigid_formation", "circular_formation", "escort", "vessel_fleet")
+BATCHED = ("barycenter_variance", "rigid_formation", "circular_formation", "escort", "vessel_fleet",
+           "manet")
 #: missions built on the batched core only: their single envs are B = 1 views of it
-BATCH_ONLY = ("vessel_fleet",)
+BATCH_ONLY = ("vessel_fleet", "manet")
 
 
 def load(name: str):

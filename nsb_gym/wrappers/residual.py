@@ -413,13 +413,17 @@ class ResidualBatchCore(_ExpertCore):
 
     @property
     def n_robots(self) -> int:
-        """Robot slots per env."""
-        return self.sim.n
+        """Agents per env (the env's ``n_robots``: its scripted slots, if any, excluded)."""
+        return self.venv.n_robots
 
     @property
     def num_envs(self) -> int:
         """B, the envs of the batch."""
         return self.sim.B
+
+    def expert(self) -> np.ndarray:
+        """Expert actions (B, n_robots, 2) of the agents at the current measured state."""
+        return _ExpertCore.expert(self)[:, :self.n_robots]
 
 
     def protected(self):
@@ -474,12 +478,15 @@ class ResidualBatchCore(_ExpertCore):
             raise ValueError(f"residual: expected shape ({B}, {n}, 2), got {residual.shape}")
         if not np.isfinite(residual).all():
             raise ValueError("residual: contains NaN or inf")
-        e = self.expert()
+        e = _ExpertCore.expert(self)  # (B, slots, 2): scripted slots (after the agents) get
+        # no residual
         alive = sim.alive
-        d = np.where(alive[..., None], self.scale * np.clip(residual, -1.0, 1.0), 0.0)
+        d = np.zeros_like(e)
+        d[:, :n] = np.where(alive[:, :n, None], self.scale * np.clip(residual, -1.0, 1.0), 0.0)
         proj = self.projector()
         if proj is not None:
             d = proj.project(d)
+            d[:, n:] = 0.0  # scripted slots run the expert (the violation below reports any cost)
         s = e + d
         saturated = np.any(np.einsum("bij,bij->bi", s, s) > 1.0 + 1e-12, axis=1)
         if self.saturation == "uniform" and saturated.any():
@@ -491,11 +498,11 @@ class ResidualBatchCore(_ExpertCore):
             broken = proj.on & (violation > _BROKEN_TOL)
         else:
             violation, broken = np.zeros(B), np.zeros(B, dtype=bool)
-        report = {"expert_action": e.reshape(B, -1).copy(),
+        report = {"expert_action": e[:, :n].reshape(B, -1).copy(),
                   "residual": residual.reshape(B, -1).copy(),
-                  "applied_action": u.reshape(B, -1).copy(), "null_violation": violation,
+                  "applied_action": u[:, :n].reshape(B, -1).copy(), "null_violation": violation,
                   "projection_broken": broken, "saturated": saturated}
-        return u, report
+        return u[:, :n], report
 
 
 class ResidualNSBVector(VectorWrapper):

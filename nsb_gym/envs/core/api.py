@@ -31,11 +31,13 @@ def mission_api(scenario_cls, module_name: str):
     return raw_env, gym_env, parallel_env, aec_wrapper_fn(parallel_env)
 
 
-def vector_api(batch_cls, module_name: str):
+def vector_api(batch_cls, module_name: str, mixin=None):
     """The native batched Gymnasium class (``gym.make_vec``'s ``vector_entry_point``) of the
-    batched mission ``batch_cls``, named ``VectorEnv`` in ``module_name``."""
+    batched mission ``batch_cls``, named ``VectorEnv`` in ``module_name``; ``mixin``: an optional
+    class of mission attributes (e.g. MANET's ``robot_position``) put before the base."""
     from .vector import NSBVectorEnv
 
     doc = (batch_cls.__module__ and __import__(batch_cls.__module__, fromlist=["_"]).__doc__) or ""
-    return type("VectorEnv", (NSBVectorEnv,), {"scenario_cls": batch_cls, "__module__": module_name,
-                                               "__doc__": doc})
+    bases = (NSBVectorEnv,) if mixin is None else (mixin, NSBVectorEnv)
+    return type("VectorEnv", bases, {"scenario_cls": batch_cls, "__module__": module_name,
+                                     "__doc__": doc})

@@ -22,7 +22,9 @@ Hooks:
   ``terminated(m)`` (B,) bool, from the once-per-step metrics;
 * ``target(snap)``: the escorted target (B, 2) or None; ``safety_radius``: the robots' safe
   distance (drawn by the renderer); ``draw_extras(b)``: what the renderer adds for env b;
-* ``info(sim)``: mission entries of ``info`` (name -> (B, ...)); default none.
+* ``info(sim)``: mission entries of ``info`` (name -> (B, ...)); default none;
+* ``n_slots``, ``n_agents``, ``agent_names()``: the robot slots, how many of them (the first)
+  are agents, and the agents' names; the other slots are scripted (they run the NSB expert).
 
 The base holds the plumbing a mission would otherwise repeat: the per-snapshot memo, the
 obstacle-violation metric of the supervisor's closest level, and the feature packing.
@@ -123,6 +125,23 @@ class BatchScenario(ABC):
         out = np.concatenate(cols, axis=2) if cols else np.zeros((B, n, 0))
         return np.where(snap.alive[..., None], out, 0.0)
 
+    # slots and agents ----------------------------------------------------------------------
+    @property
+    def n_slots(self) -> int:
+        """Robot slots the sim carries per environment; default ``cfg.n_robots``."""
+        return int(self.cfg.n_robots)
+
+    @property
+    def n_agents(self) -> int:
+        """The first ``n_agents`` slots are the agents (they take the env's actions); the others
+        are *scripted*: each step they take the NSB expert's action, their own stack within the
+        team stack (e.g. MANET's robot). Default: every slot is an agent."""
+        return self.n_slots
+
+    def agent_names(self) -> list:
+        """The PettingZoo names of the agent slots; default ``robot_0``, ``robot_1``, ..."""
+        return [f"robot_{i}" for i in range(self.n_agents)]
+
     # hooks ---------------------------------------------------------------------------------
     @abstractmethod
     def layout(self) -> Layout:
@@ -196,7 +215,9 @@ class BatchScenario(ABC):
     def draw_state(self, sim, b: int) -> dict:
         """Time-varying geometry the renderer adds for environment ``b`` of ``sim`` (the keys of
         :meth:`draw_extras` and 'path' (k, 2), 'arrow' (origin, vector), 'text', 'hull'
-        (length, beam) m); default none."""
+        (length, beam) m, 'circles' [(centre, radius)], 'links' [(a, b)], 'chain' (k, 2),
+        'marked' (k, 2) robots drawn apart, 'star' (2,) a base, 'targets' (k, 2),
+        'barycenter' False to hide it); default none."""
         return {}
 
     def draw_extras(self, b: int) -> dict:

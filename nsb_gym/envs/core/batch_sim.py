@@ -91,8 +91,8 @@ class BatchMetrics:
 
 
 def _saturate_rows(v, max_speed):
-    """Per-robot norm saturation of (B, n, 2) at a scalar ``max_speed`` (rows within the limit
-    scaled by exactly 1)."""
+    """Per-robot norm saturation of (B, n, 2) at ``max_speed``, a scalar or one per slot (n,)
+    (rows within the limit scaled by exactly 1)."""
     norm = np.sqrt(np.einsum("...j,...j->...", v, v))
     over = norm > max_speed
     if not over.any():
@@ -111,7 +111,7 @@ class BatchSim:
     def __init__(self, scenario):
         self.scenario = scenario
         self.cfg = cfg = scenario.cfg
-        self.B, self.n = scenario.n_envs, cfg.n_robots
+        self.B, self.n = scenario.n_envs, scenario.n_slots
         self.rngs = [np.random.default_rng() for _ in range(self.B)]
         self.embodiment = make_embodiment(cfg, self.B, self.n)
         self.layout = scenario.layout()
@@ -270,7 +270,7 @@ class BatchSim:
     # ------------------------------------------------------------------ expert
     def expert_velocities(self, method: str = "nsb") -> np.ndarray:
         """Expert planar velocities (B, n, 2) m/s of ``method`` from the measured snapshot,
-        per-robot saturated at ``max_speed`` (lost robots 0)."""
+        per-robot saturated at the embodiment's ``speed_limit`` (lost robots 0)."""
         if method not in METHODS:
             raise ValueError(f"method: unknown expert method {method!r}; expected one of {METHODS}")
         snap = self.snap
@@ -278,7 +278,7 @@ class BatchSim:
         v = combine(snap.positions, self.scenario.stack(snap), method, alive=snap.alive,
                     _states=states)
         self.expert_states = (snap, states)
-        return _saturate_rows(np.asarray(v, dtype=np.float64), self.cfg.max_speed)
+        return _saturate_rows(np.asarray(v, dtype=np.float64), self.embodiment.speed_limit)
 
     def expert_actions(self, method: str = "nsb") -> np.ndarray:
         """Expert actions (B, n, action_dim) in [-1, 1] (zeros for lost robots): the

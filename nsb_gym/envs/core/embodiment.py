@@ -18,6 +18,8 @@ are zeroed by :meth:`Embodiment.clear`.
   180 deg/s, optionally with the encoder quantization (0.8 cm/s, 9 deg/s); the heading is
   integrated in closed form over the sub-steps (mid-point velocity direction).
 * :class:`HolonomicDisc`: a disc that takes the planar reference as its velocity.
+* :class:`Vessel`: the marine surface vessel of 5.1, force-driven (its own 3-DOF model).
+* :class:`Antenna`: the mobile radio antenna of 5.2 (a holonomic point with a radio).
 """
 
 from __future__ import annotations
@@ -29,7 +31,8 @@ import numpy as np
 from ...controllers.unicycle import point_offset_control, quantize, saturate_unicycle
 from .fields import boolean, choice, optional, positive, real
 
-__all__ = ["Embodiment", "Khepera", "HolonomicDisc", "Vessel", "EMBODIMENTS", "make_embodiment"]
+__all__ = ["Embodiment", "Khepera", "HolonomicDisc", "Vessel", "Antenna", "EMBODIMENTS",
+           "make_embodiment"]
 
 
 class Embodiment(ABC):
@@ -53,6 +56,12 @@ class Embodiment(ABC):
         self.cfg = cfg
         self.B, self.n = int(n_envs), int(n)
         self.max_speed = float(cfg.max_speed)
+
+    @property
+    def speed_limit(self):
+        """The planar speed limit m/s of the expert's velocities: a scalar, or one per slot (n,)
+        (an embodiment whose slots differ); default ``max_speed``."""
+        return self.max_speed
 
     # actions ------------------------------------------------------------------------------
     #: entries of one robot's action (a planar velocity reference: 2)
@@ -192,6 +201,18 @@ class Khepera(Embodiment):
         np.multiply(speed, np.cos(mid), out=vel[..., 0])
         np.multiply(speed, np.sin(mid), out=vel[..., 1])
         return vel, omega
+
+
+def rule_tuple_positive():
+    """A rule: a non-empty tuple of positive finite numbers."""
+    from .fields import rule as make_rule
+
+    def ok(v):
+        if not isinstance(v, (tuple, list)) or not v:
+            return False
+        return all(positive()(x) is None for x in v)
+
+    return make_rule("a non-empty tuple of finite numbers > 0", ok)
 
 
 def _triple(rule):
@@ -393,8 +414,87 @@ class Vessel(Embodiment):
                 "body_velocities": self.nu.copy(), "forces": self.tau.copy()}
 
 
+class Antenna(HolonomicDisc):
+    """A mobile radio antenna (thesis 5.2): a holonomic point whose planar reference is its
+    velocity, with a radio.
+
+    Slots. The first ``cfg.n_robots`` slots are antennas (``max_speed``, the thesis' 1.5 m/s);
+    the slots after them are the mobile robot the antennas cover (the thesis' *agent*, also a
+    holonomic point, ``robot_speed``, 1 m/s), which carries the same radio.
+
+    Radio (5.11-5.12, :mod:`nsb_gym.controllers.manet`): each node's transmission range
+    ``r_max = radio_range (power / 1) ** (1 / path_loss)`` (:func:`transmission_range`), its
+    comfort zone ``d_max = (1 - comfort_margin) r_max`` and ``d_min``; ``power`` is every node's
+    power level, ``antenna_power`` (one per antenna) overrides it per antenna. The thesis: 24 m,
+    16 m (margin 1/3) and 6 m at power 1. :attr:`r_max`, :attr:`d_max` and :attr:`d_min` are
+    (n,) per slot; an antenna that fails keeps its radio unless it leaves (the mission decides).
+    """
+
+    name = "antenna"
+    glyph = "disc"
+    RULES = dict(Embodiment.RULES, robot_speed=positive(), radio_range=positive(),
+                 power=positive(), path_loss=real(1.0), comfort_margin=real(0.0, 1.0, True, True),
+                 d_min=positive(), antenna_power=optional(rule_tuple_positive()))
+
+    def __init__(self, cfg, n_envs, n):
+        super().__init__(cfg, n_envs, n)
+        from ...controllers.manet import transmission_range
+
+        m = int(cfg.n_robots)
+        self.n_antennas = m
+        lim = np.full(self.n, float(cfg.max_speed))
+        lim[m:] = float(cfg.robot_speed)
+        self._limit = lim
+        power = np.full(self.n, float(cfg.power))
+        if cfg.antenna_power is not None:
+            if len(cfg.antenna_power) != m:
+                raise ValueError(f"antenna_power: expected {m} powers (one per antenna), got "
+                                 f"{len(cfg.antenna_power)}")
+            power[:m] = np.asarray(cfg.antenna_power, float)
+        self.power = power
+        self.r_max = transmission_range(power, r_ref=float(cfg.radio_range),
+                                        path_loss_exponent=float(cfg.path_loss))
+        self.d_max = (1.0 - float(cfg.comfort_margin)) * self.r_max
+        self.d_min = np.full(self.n, float(cfg.d_min))
+        if (self.d_min >= self.d_max).any():
+            raise ValueError(f"d_min: {cfg.d_min} m must be below every node's d_max "
+                             f"({self.d_max.min():.3g} m at the lowest power)")
+        #: (B, n) slots whose motors failed (:meth:`freeze`): they stay where they are
+        self.frozen = np.zeros((self.B, self.n), dtype=bool)
+
+    def freeze(self, mask) -> None:
+        """The motors of the slots ``mask`` (B, n) fail: their commands are 0 until the episode
+        ends (the radio keeps working)."""
+        self.frozen |= mask
+        self.cmd_u[mask] = 0.0
+
+    def clear(self, mask):
+        super().clear(mask)
+        self.frozen[mask] = False
+
+    @property
+    def speed_limit(self):
+        """(n,) m/s: ``max_speed`` for the antennas, ``robot_speed`` for the robot slots."""
+        return self._limit
+
+    def command(self, actions):
+        """Planar velocity references: actions clipped to [-1, 1] times each slot's speed limit,
+        norm-saturated at it (m/s); 0 for frozen slots."""
+        from .batch_sim import _saturate_rows
+
+        lim = self._limit
+        u = _saturate_rows(np.minimum(np.maximum(actions, -1.0), 1.0) * lim[:, None], lim)
+        if self.frozen.any():
+            u[self.frozen] = 0.0
+        return u
+
+    def expert_action(self, velocities):
+        """``velocities / speed_limit`` per slot."""
+        return velocities / self._limit[:, None]
+
+
 #: the config's ``drive`` value -> embodiment class
-EMBODIMENTS = {cls.name: cls for cls in (Khepera, HolonomicDisc, Vessel)}
+EMBODIMENTS = {cls.name: cls for cls in (Khepera, HolonomicDisc, Vessel, Antenna)}
 
 
 def make_embodiment(cfg, n_envs: int, n: int) -> Embodiment:

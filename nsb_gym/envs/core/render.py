@@ -1,7 +1,8 @@
 """Pygame renderer (metres to pixels lives here only); deterministic frames.
 
 Draws the arena, static obstacles, the ball, each robot with its heading and safety circle, the
-barycenter and its target, formation slots or the circle. ``rgb_array`` frames are (H, W, 3)
+barycenter and its target, formation slots or the circle, and what a mission's ``draw_extras`` /
+``draw_state`` add (paths, arrows, text, hulls, rings, links, a chain, marked robots, a base). ``rgb_array`` frames are (H, W, 3)
 uint8; ``human`` opens a window (offscreen with ``SDL_VIDEODRIVER=dummy``).
 """
 
@@ -114,6 +115,12 @@ class Renderer:
             pg.draw.circle(s, _SLOT, self._px(c), self._r(r), 1)
         if ball is not None:
             pg.draw.circle(s, _BALL, self._px(ball), self._r(ball_radius))
+        for c, r in extras.get("circles", ()):  # e.g. comfort zones: (centre (2,), radius m)
+            pg.draw.circle(s, (200, 215, 235), self._px(c), self._r(r), 1)
+        for a, b in extras.get("links", ()):  # e.g. radio links: thin segments
+            pg.draw.line(s, (170, 190, 220), self._px(a), self._px(b), 1)
+        if "chain" in extras and len(extras["chain"]) > 1:  # e.g. the virtual chain: a polyline
+            pg.draw.lines(s, (30, 60, 160), False, [self._px(q) for q in extras["chain"]], 2)
         if "path" in extras and len(extras["path"]) > 1:
             pg.draw.lines(s, _SLOT, False, [self._px(q) for q in extras["path"]], 1)
         hull = extras.get("hull")
@@ -137,11 +144,19 @@ class Renderer:
             font = getattr(self, "_font", None) or pg.font.Font(None, 18)
             self._font = font
             s.blit(font.render(str(extras["text"]), True, _BARY), (6, 6))
+        targets = list(extras.get("targets", ()))
         if "target" in extras:
-            tx, ty = self._px(extras["target"])
+            targets.append(extras["target"])
+        for tgt in targets:
+            tx, ty = self._px(tgt)
             pg.draw.line(s, _TARGET, (tx - 6, ty - 6), (tx + 6, ty + 6), 2)
             pg.draw.line(s, _TARGET, (tx - 6, ty + 6), (tx + 6, ty - 6), 2)
-        if p.shape[0]:
+        for q in extras.get("marked", ()):  # robots drawn apart (e.g. MANET's robot), blue
+            pg.draw.circle(s, (30, 60, 200), self._px(q), max(4, self._r(rr)))
+        if "star" in extras:  # e.g. a base station: a filled triangle
+            sx, sy = self._px(extras["star"])
+            pg.draw.polygon(s, _BARY, [(sx, sy - 7), (sx - 6, sy + 5), (sx + 6, sy + 5)])
+        if p.shape[0] and extras.get("barycenter", True):
             pg.draw.circle(s, _BARY, self._px(p.mean(0)), 4)
         if self.human:
             self.screen.blit(s, (0, 0))

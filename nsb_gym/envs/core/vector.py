@@ -22,6 +22,9 @@ one NumPy call per operation, not B times. Conventions (Gymnasium 1.x):
   does, so env i replays the single env reset with seed ``s + i``; a list gives one seed per env.
 * ``expert_action(method)`` (B, 2 n) float32, ``positions`` (B, n, 2), ``alive`` (B, n);
   ``render()`` draws env ``render_env`` (default 0).
+* Scripted slots: a mission may carry robots that are not agents (the scenario's ``n_agents``
+  < ``n_slots``, e.g. MANET's robot): n counts the agents, and every step the scripted slots
+  take the NSB expert's action (``n_slots`` counts every slot).
 """
 
 from __future__ import annotations
@@ -74,7 +77,9 @@ class NSBVectorEnv(ReplayCopy, VectorEnv):
         self.num_envs = int(num_envs)
         self.scenario = sc(self.config, self.num_envs)
         self.sim = BatchSim(self.scenario)
-        self.n_robots = n = self.config.n_robots
+        #: agents per env (the first slots); ``n_slots`` counts the scripted slots too
+        self.n_robots = n = self.scenario.n_agents
+        self.n_slots = self.scenario.n_slots
         self.obs_dim = obs_size(self.config, self.scenario.n_features)
         self.render_mode = render_mode
         self.render_env = 0
@@ -95,18 +100,18 @@ class NSBVectorEnv(ReplayCopy, VectorEnv):
     # ------------------------------------------------------------------ typed state
     @property
     def positions(self) -> np.ndarray:
-        """(B, n, 2) true positions m (lost robots' slots: their last position)."""
-        return self.sim.true_positions.copy()
+        """(B, n, 2) true positions m of the agents (lost robots' slots: their last position)."""
+        return self.sim.true_positions[:, :self.n_robots].copy()
 
     @property
     def headings(self) -> np.ndarray:
-        """(B, n) true headings rad."""
-        return self.sim.true_headings.copy()
+        """(B, n) true headings rad of the agents."""
+        return self.sim.true_headings[:, :self.n_robots].copy()
 
     @property
     def alive(self) -> np.ndarray:
-        """(B, n) bool, robots in the arena."""
-        return self.sim.alive.copy()
+        """(B, n) bool, agents in the arena."""
+        return self.sim.alive[:, :self.n_robots].copy()
 
     @property
     def sim_time(self) -> np.ndarray:
@@ -155,6 +160,15 @@ class NSBVectorEnv(ReplayCopy, VectorEnv):
             raise ValueError(f"actions: contain NaN or inf (envs {bad})")
         return a.reshape(B, n, d)
 
+    def _slot_actions(self, a: np.ndarray) -> np.ndarray:
+        """The agents' actions (B, n, d) completed with the scripted slots' NSB expert actions
+        (B, n_slots, d) (the scenario's ``n_agents`` < ``n_slots``); else ``a``."""
+        if self.n_slots == self.n_robots:
+            return a
+        full = self.sim.expert_actions("nsb").copy()
+        full[:, :self.n_robots] = a
+        return full
+
     def step(self, actions):
         """Step every environment; those whose episode ended last step are reset instead."""
         if not self._started:
@@ -164,7 +178,7 @@ class NSBVectorEnv(ReplayCopy, VectorEnv):
             return self._step_same(a)
         reset = self._autoreset
         stepping = ~reset
-        m = self.sim.step(a, envs=stepping)
+        m = self.sim.step(self._slot_actions(a), envs=stepping)
         self._record_step(a)
         if reset.any():
             self.sim.reset(envs=reset)
@@ -178,7 +192,7 @@ class NSBVectorEnv(ReplayCopy, VectorEnv):
         return self._obs(), rew, term, trunc, self._info()
 
     def _step_same(self, a):
-        m = self.sim.step(a)
+        m = self.sim.step(self._slot_actions(a))
         self._record_step(a)
         rew = np.asarray(self.scenario.reward(m), dtype=np.float64)
         term = np.asarray(self.scenario.terminated(m), dtype=bool)
@@ -205,14 +219,16 @@ class NSBVectorEnv(ReplayCopy, VectorEnv):
         """Expert actions (B, 2 n) float32 of ``method`` ("nsb", "layered", "motor_schema")."""
         if not self._started:
             raise RuntimeError("expert_action() called before reset()")
-        return self.sim.expert_actions(method).reshape(self.num_envs, -1).astype(np.float32)
+        a = self.sim.expert_actions(method)[:, :self.n_robots]
+        return a.reshape(self.num_envs, -1).astype(np.float32)
 
     # ------------------------------------------------------------------ pieces
     def _obs(self) -> np.ndarray:
         sim = self.sim
         feats = self.scenario.agent_features(sim.snap)
         expert = sim.expert_actions("nsb") if self.config.expert_in_obs else None
-        return build_observations_batch(sim, feats, expert).reshape(self.num_envs, -1)
+        obs = build_observations_batch(sim, feats, expert)[:, :self.n_robots]
+        return obs.reshape(self.num_envs, -1)
 
     def _info(self) -> dict:
         m = self.sim.metrics
@@ -223,8 +239,8 @@ class NSBVectorEnv(ReplayCopy, VectorEnv):
             "min_separation": m.min_separation.astype(np.float64),
             "success": m.success.astype(bool),
             "sim_time": m.time.astype(np.float64),
-            "n_active": self.sim.alive.sum(axis=1).astype(np.int64),
-            "alive": self.sim.alive.copy(),
+            "n_active": self.alive.sum(axis=1).astype(np.int64),
+            "alive": self.alive,
         }
         info.update(self.sim.embodiment.info())
         info.update(self.scenario.info(self.sim))

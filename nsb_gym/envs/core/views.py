@@ -182,7 +182,7 @@ class BatchParallelEnv(_BatchViewCore, ParallelEnv):
         self._init_view(render_mode, kwargs)
         self.metadata = dict(type(self).metadata, name=f"{self.scenario.name}_v0",
                              render_fps=round(1.0 / self.config.dt))
-        self.possible_agents = [f"robot_{i}" for i in range(self.n_robots)]
+        self.possible_agents = list(self.scenario.agent_names())
         self.slot_of = {a: i for i, a in enumerate(self.possible_agents)}
         self.agents = []
         obs_space = spaces.Box(-np.inf, np.inf, (self.obs_dim,), np.float32)
@@ -269,16 +269,18 @@ class BatchParallelEnv(_BatchViewCore, ParallelEnv):
         return {ag: a[i] for i, ag in enumerate(self.agents)}
 
 
-def single_api(vector_cls, module_name: str):
+def single_api(vector_cls, module_name: str, mixin=None):
     """``(raw_env, GymEnv, parallel_env, env)`` of a batched-core mission, as
-    :func:`~nsb_gym.envs.core.api.mission_api` gives for the ground missions."""
+    :func:`~nsb_gym.envs.core.api.mission_api` gives for the ground missions; ``mixin``: an
+    optional class of mission attributes for both single envs (it reads ``self._vec``)."""
     from pettingzoo.utils.conversions import aec_wrapper_fn
 
     doc = vector_cls.__doc__
     attrs = {"vector_cls": vector_cls, "scenario_cls": vector_cls.scenario_cls,
              "__module__": module_name, "__doc__": doc}
-    raw_env = type("raw_env", (BatchParallelEnv,), dict(attrs))
-    gym_env = type("GymEnv", (BatchGymEnv,), dict(attrs))
+    pre = () if mixin is None else (mixin,)
+    raw_env = type("raw_env", pre + (BatchParallelEnv,), dict(attrs))
+    gym_env = type("GymEnv", pre + (BatchGymEnv,), dict(attrs))
 
     def parallel_env(**kwargs):
         return raw_env(**kwargs)

@@ -1,0 +1,48 @@
+"""MANET: mobile antennas keep a multi-hop bridge between a robot and a base station (thesis 5.2).
+
+Mission card: :mod:`nsb_gym.envs.missions.manet`. Built on the batched core only: ``VectorEnv``
+is the native batched Gymnasium class (``gym.make_vec``); ``GymEnv`` (the centralized Gymnasium
+class), ``raw_env`` (the PettingZoo parallel class), ``parallel_env`` and ``env`` (AEC) are its
+B = 1 views (:mod:`nsb_gym.envs.core.views`). The agents are the antennas; the robot is a
+scripted slot (its own NSB stack) unless ``robot_agent=True``.
+"""
+
+import numpy as np
+
+from .core.api import vector_api
+from .core.views import single_api
+from .missions.manet import ManetBatch
+
+
+class _VectorState:
+    """MANET's typed state on the batched env."""
+
+    @property
+    def robot_position(self) -> np.ndarray:
+        """(B, 2) the robot's true positions m."""
+        return self.scenario.robot_positions(self.sim)
+
+    @property
+    def base_position(self) -> np.ndarray:
+        """(2,) the base station m."""
+        return self.scenario.base.copy()
+
+
+class _SingleState:
+    """MANET's typed state on the single envs."""
+
+    @property
+    def robot_position(self) -> np.ndarray:
+        """(2,) the robot's true position m."""
+        return self._vec.robot_position[0]
+
+    @property
+    def base_position(self) -> np.ndarray:
+        """(2,) the base station m."""
+        return self._vec.base_position
+
+
+VectorEnv = vector_api(ManetBatch, __name__, mixin=_VectorState)
+raw_env, GymEnv, parallel_env, env = single_api(VectorEnv, __name__, mixin=_SingleState)
+
+__all__ = ["raw_env", "GymEnv", "VectorEnv", "parallel_env", "env"]
