@@ -80,7 +80,8 @@ def main():
     ap.add_argument("overrides", nargs="*", help="config KEY=VALUE")
     args = ap.parse_args()
     over = {}
-    for kv in args.overrides:
+    variants = [v for v in args.variant if "=" not in v]  # --variant a b KEY=VALUE
+    for kv in args.overrides + [v for v in args.variant if "=" in v]:
         k, v = kv.split("=", 1)
         try:
             over[k] = ast.literal_eval(v)
@@ -91,7 +92,7 @@ def main():
           "range bridge (mean) | closest robots (m) | robot to a wall (m) | antenna to a wall (m) "
           "| goal reached | median time (s) | chain spans all (share of steps) | wall time (s) |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
-    for variant in args.variant:
+    for variant in variants:
         t0 = time.perf_counter()
         res = run(variant, args.seeds, over)
         wall = time.perf_counter() - t0

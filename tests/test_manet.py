@@ -205,7 +205,7 @@ def test_a_leaving_antenna_the_env_reports_a_bridge_it_cannot_keep():
 
 
 def test_the_lossy_radio_drops_links_the_range_bridge_keeps():
-    env = mv.VectorEnv(num_envs=4, variant="hard")
+    env = mv.VectorEnv(num_envs=4, variant="hard", link_loss=0.3)
     env.reset(seed=0)
     lost = lost_range = 0
     for _ in range(100):

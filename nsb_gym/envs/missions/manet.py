@@ -55,8 +55,9 @@ Scenarios (``variant``)
     doors, goals through via-points. The thesis prints neither layout; ours are
     :data:`OBSTACLE_WALLS`, :data:`BUILDING_WALLS` and :data:`BUILDING_ROUTE`.
     ``"hard"``: scenario A with a lossy radio: every link within range drops in a step with
-    probability ``link_loss (d / r_max)^2`` (drawn per link and step from the env's
-    generator), 0.3 m position noise and 5 % lost command packets.
+    probability ``link_loss (d / r_max)^2`` with ``link_loss = 0.1`` (4 % for a 16 m link;
+    drawn per link and step from the env's generator), 0.3 m position noise and 5 % lost
+    command packets.
 
 Antenna failure (``fail_antenna``, ``fail_time``, ``fail_mode``): at ``fail_time`` s antenna
 ``fail_antenna`` fails: ``"stop"`` (its motors: it stays where it is, its radio relays) or
@@ -223,7 +224,7 @@ class ManetConfig(GroundConfig):
 MANET_BUILDING = dict(n_robots=10, duration=600.0, arena=(-45.0, -45.0, 130.0, 130.0))
 MANET_HARD = dict(drive="antenna", wheel_quantization=False, position_noise=0.3,
                   heading_noise=0.0, command_period=None, packet_loss=0.05, command_delay=0,
-                  link_loss=0.3)
+                  link_loss=0.1)
 
 
 def team_links(chain, closest, n_antennas: int, order: str = "anchored"):
