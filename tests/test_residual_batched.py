@@ -281,8 +281,9 @@ def _pair(name, kw, B, **opts):
     return vec, singles
 
 
-@pytest.mark.parametrize("saturation", ["robot", "uniform"])
-@pytest.mark.parametrize("project", ["null", "none"])
+@pytest.mark.parametrize("project, saturation", [("null", "robot"), ("null", "uniform"),
+                                                 ("null", "project"), ("none", "robot"),
+                                                 ("none", "uniform")])
 @pytest.mark.parametrize("name, kw", VECTOR, ids=VECTOR_IDS)
 def test_vector_env_i_follows_the_single_wrapper_seeded_s_plus_i(name, kw, project, saturation):
     """Same residuals: observations, applied actions, rewards and positions to 1e-9 over 150
@@ -314,6 +315,7 @@ def test_vector_env_i_follows_the_single_wrapper_seeded_s_plus_i(name, kw, proje
                                        atol=TOL, err_msg=f"step {t} env {i}")
             np.testing.assert_allclose(iv["expert_action"][i], inf["expert_action"], atol=TOL)
             assert abs(iv["null_violation"][i] - inf["null_violation"]) <= TOL
+            assert abs(iv["authority"][i] - inf["authority"]) <= 1e-6
             assert iv["saturated"][i] == inf["saturated"]
             assert iv["projection_broken"][i] == inf["projection_broken"]
             assert iv["n_projection_broken"][i] == inf["n_projection_broken"]

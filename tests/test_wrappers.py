@@ -242,9 +242,10 @@ def test_unprojected_correction_changes_protected_tasks(name):
     assert np.mean(np.array(viols) > 1e-3) > 0.5
 
 
+@pytest.mark.parametrize("saturation", ["uniform", "project"])
 @pytest.mark.parametrize("name", SINGLE_CORE)
-def test_uniform_saturation_keeps_projection_when_saturated(name):
-    env = make(name, duration=20.0, scale=2.0, saturation="uniform")
+def test_exact_saturations_keep_the_projection_when_saturated(name, saturation):
+    env = make(name, duration=20.0, scale=2.0, saturation=saturation)
     n = env.unwrapped.n_robots
     rng = np.random.default_rng(2)
     env.reset(seed=0)
@@ -708,3 +709,31 @@ def test_projector_reuses_the_expert_states_with_the_same_result(env_id):
         sim.expert_states = None  # force the projector to prepare the tasks itself
         np.testing.assert_array_equal(w.action(a), cached)
         w.step(a)
+
+
+def test_saturation_aware_projection_keeps_the_guarantee_with_more_authority():
+    """Issue 14, item 1, on the issue's case (RigidFormation-v0, seed 7, scale 0.1, random
+    residuals): ``saturation="project"`` (the default) never breaks ``J_A delta = 0`` and, on the
+    saturated steps, passes on far more of the correction than the uniform factor, which an
+    expert at full speed drives to 0 (``benchmarks/residual_authority.py``: 0.58 against 0.01)."""
+    out = {}
+    for mode in ("project", "uniform", "robot"):
+        env = ResidualNSB(gym.make("nsb_gym/RigidFormation-v0"), scale=0.1, saturation=mode)
+        rng = np.random.default_rng(7)
+        env.reset(seed=7)
+        sat_auth, broken, viol = [], 0, 0.0
+        for _ in range(200):
+            _, _, _, trunc, info = env.step(rng.uniform(-1, 1, env.action_space.shape))
+            broken += info["projection_broken"]
+            viol = max(viol, info["null_violation"])
+            u = info["applied_action"].reshape(-1, 2)
+            assert np.hypot(u[:, 0], u[:, 1]).max() <= 1 + 1e-12
+            if info["saturated"]:
+                sat_auth.append(info["authority"])
+            assert 0.0 <= info["authority"] <= 1.0 + 1e-9 or mode == "robot"
+        out[mode] = (np.mean(sat_auth), broken, viol)
+    assert len(sat_auth) >= 20
+    assert out["project"][1] == 0 and out["project"][2] < 1e-9
+    assert out["uniform"][1] == 0
+    assert out["robot"][1] > 0  # the per-robot clip breaks it
+    assert out["project"][0] > 0.3 and out["project"][0] > out["uniform"][0] + 0.2

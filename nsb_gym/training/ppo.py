@@ -51,7 +51,7 @@ def build_parser(prog="ppo_residual.py") -> argparse.ArgumentParser:
     ap.add_argument("--project", choices=["null", "none"], default=d["project"])
     ap.add_argument("--levels", type=int, default=None,
                     help="protected priority levels (default: all active tasks but the lowest)")
-    ap.add_argument("--saturation", choices=["robot", "uniform"], default="robot")
+    ap.add_argument("--saturation", choices=["project", "uniform", "robot"], default="project")
     ap.add_argument("--no-expert-obs", action="store_true", help="do not append the expert action")
     ap.add_argument("--multiagent", action="store_true",
                     help="one policy shared by all agents of the PettingZoo env")

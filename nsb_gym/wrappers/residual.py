@@ -10,14 +10,21 @@ The command handed to the mission is, per robot (action units, i.e. velocity / `
   ``levels`` highest-priority *active* tasks of the mission's stack (the augmented Jacobian's
   projector, :mod:`nsb_gym.controllers.projection`; default: every active task but the lowest), so
   the correction changes none of those task velocities; ``project="none"`` applies it unprojected;
-* ``sat`` keeps each robot's command norm <= 1 (``saturation="robot"``, which can break the
-  projection and is reported) or scales the whole correction by the largest common factor that
-  keeps every robot inside the disc (``saturation="uniform"``, which keeps ``J_i delta = 0`` exactly).
+* ``sat`` keeps each robot's command norm <= 1. ``saturation="project"`` (default) finds the
+  correction nearest to the requested one inside both the protected null space and every robot's
+  speed disc (Dykstra's alternating projections, :data:`PROJECT_ITERATIONS`, ended by a null-space
+  projection and a common factor): ``J_i delta = 0`` holds exactly on every step, and robots that
+  are not at their limit keep their share of the correction. ``"uniform"`` scales the whole
+  correction by the largest common factor that keeps every robot inside its disc (also exact,
+  usually with less authority). ``"robot"`` clips each robot's command on its own, which can break
+  the projection (reported).
 
 The wrappers report in ``info``: ``expert_action``, ``residual`` (the policy's raw action),
 ``applied_action``, ``null_violation`` (max over the protected rows of :math:`|J_A (u - u_{nsb})|`,
 in action units per task unit, 0 with an exact projection), ``projection_broken`` (violation above
-1e-9 while projecting) and ``saturated``. With ``expert_in_obs=True`` the expert action is appended
+1e-9 while projecting), ``saturated`` and ``authority`` (the norm of the applied correction
+``u - u_nsb`` over the norm of the requested one ``scale * residual``, 1 when nothing is
+requested: how much of the policy's action reaches the robots). With ``expert_in_obs=True`` the expert action is appended
 to the observation (the agent's own 2 entries in the parallel version).
 
 :class:`ResidualNSBVector` is :class:`ResidualNSB` for the B envs of a native batched env at once
@@ -45,8 +52,42 @@ __all__ = ["ResidualNSB", "ResidualNSBParallel", "ResidualNSBVector", "ResidualC
            "ResidualBatchCore", "PROJECTIONS", "SATURATIONS"]
 
 PROJECTIONS = ("null", "none")
-SATURATIONS = ("robot", "uniform")
+SATURATIONS = ("robot", "uniform", "project")
 _BROKEN_TOL = 1e-9
+#: Dykstra iterations of ``saturation="project"``
+PROJECT_ITERATIONS = 30
+
+
+def _disc_project(e: np.ndarray, x: np.ndarray, mask=None) -> np.ndarray:
+    """The correction (..., n, 2) nearest to ``x`` that keeps every robot's command
+    ``e_i + x_i`` in the unit disc (``mask``: robots it applies to; others 0)."""
+    w = e + x
+    norm = np.sqrt(np.einsum("...j,...j->...", w, w))
+    w = w * np.minimum(1.0, np.divide(1.0, norm, out=np.ones_like(norm), where=norm > 1.0))[..., None]
+    out = w - e
+    return out if mask is None else np.where(mask[..., None], out, 0.0)
+
+
+def _saturation_aware(e: np.ndarray, d: np.ndarray, project, mask=None,
+                      iterations: int = PROJECT_ITERATIONS):
+    """``saturation="project"``: the correction nearest to the (already projected) ``d`` inside
+    both the protected null space and every robot's speed disc, by Dykstra's alternating
+    projections (``project``: the null-space projector; the disc projection is closed-form per
+    robot), ended by a null-space projection and the uniform factor, so ``J delta = 0`` holds
+    exactly and every command stays in its disc. Returns (delta, beta) ((..., n, 2), (...))."""
+    y = d
+    p = np.zeros_like(d)
+    q = np.zeros_like(d)
+    for _ in range(iterations):
+        z = _disc_project(e, y + p, mask)
+        p = y + p - z
+        y_new = project(z + q)
+        q = z + q - y_new
+        y = y_new
+    if mask is not None:
+        y = np.where(mask[..., None], y, 0.0)
+    beta = _uniform_factor_b(e, y) if e.ndim == 3 else np.float64(_uniform_factor(e, y))
+    return y * np.asarray(beta)[..., None, None], beta
 
 
 def _check_options(scale, project, levels, saturation, expert_method) -> None:
@@ -107,11 +148,11 @@ class ResidualCore(_ExpertCore):
         project: "null" (project into the higher-priority null spaces) or "none".
         levels: how many of the highest-priority active tasks to protect; None = all but the
             lowest active task; 0 = none.
-        saturation: "robot" or "uniform" (see the module docstring).
+        saturation: "project" (default), "uniform" or "robot" (see the module docstring).
         expert_method: expert the residual corrects: "nsb" (default), "layered" or "motor_schema".
     """
 
-    def __init__(self, mission, scale=0.3, project="null", levels=None, saturation="robot",
+    def __init__(self, mission, scale=0.3, project="null", levels=None, saturation="project",
                  expert_method="nsb"):
         if not hasattr(mission, "sim") or not hasattr(mission, "scenario"):
             raise TypeError(f"expected an nsb_gym mission environment, got {type(mission).__name__}")
@@ -174,11 +215,20 @@ class ResidualCore(_ExpertCore):
         saturated = bool(np.any(np.einsum("ij,ij->i", s, s) > 1.0 + 1e-12))
         if saturated and self.saturation == "uniform":
             s = e + _uniform_factor(e, d) * d
+        elif saturated and self.saturation == "project":
+            if proj is None:  # nothing protected: the per-robot disc is the nearest feasible
+                s = e + _disc_project(e, d)
+            else:
+                dd = np.zeros_like(d)
+                dd[alive] = _saturation_aware(e[alive], d[alive], proj.project)[0]
+                s = e + dd
         u = saturate(s, 1.0)
         violation = proj.violation((u - e)[alive]) if proj is not None else 0.0
         broken = proj is not None and violation > _BROKEN_TOL
+        req = self.scale * np.clip(residual, -1.0, 1.0)
         report = {"expert_action": e.copy(), "residual": residual.copy(), "applied_action": u.copy(),
-                  "null_violation": violation, "projection_broken": broken, "saturated": saturated}
+                  "null_violation": violation, "projection_broken": broken, "saturated": saturated,
+                  "authority": float(_authority(u - e, np.where(alive[:, None], req, 0.0)))}
         return u, report
 
 
@@ -207,7 +257,7 @@ class ResidualNSB(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         expert_in_obs: append the expert action to the observation.
     """
 
-    def __init__(self, env, scale=0.3, project="null", levels=None, saturation="robot",
+    def __init__(self, env, scale=0.3, project="null", levels=None, saturation="project",
                  expert_in_obs=True, expert_method="nsb"):
         gym.utils.RecordConstructorArgs.__init__(
             self, scale=scale, project=project, levels=levels, saturation=saturation,
@@ -262,7 +312,7 @@ class ResidualNSBParallel(BaseParallelWrapper):
     ``null_violation``, ``projection_broken`` and ``saturated``.
     """
 
-    def __init__(self, env, scale=0.3, project="null", levels=None, saturation="robot",
+    def __init__(self, env, scale=0.3, project="null", levels=None, saturation="project",
                  expert_in_obs=True, expert_method="nsb"):
         super().__init__(env)
         self.core = _single_core(env.unwrapped, **_core_kwargs(scale, project, levels, saturation,
@@ -330,7 +380,8 @@ class ResidualNSBParallel(BaseParallelWrapper):
         obs, rewards, terms, truncs, infos = self.env.step(cmd)
         rep = self._report
         self.core.n_broken += int(rep["projection_broken"])
-        team = {k: rep[k] for k in ("null_violation", "projection_broken", "saturated")}
+        team = {k: rep[k] for k in ("null_violation", "projection_broken", "saturated",
+                                    "authority")}
         out = {}
         for a, inf in infos.items():
             i = self._index[a]
@@ -343,6 +394,14 @@ class ResidualNSBParallel(BaseParallelWrapper):
 # ------------------------------------------------------------------------------------------------
 # batches: the native batched env (NSBVectorEnv)
 # ------------------------------------------------------------------------------------------------
+def _authority(applied: np.ndarray, requested: np.ndarray):
+    """|applied correction| / |requested correction| per env ((..., n, 2) -> (...)); 1 where
+    nothing was requested."""
+    a = np.sqrt(np.einsum("...ij,...ij->...", applied, applied))
+    r = np.sqrt(np.einsum("...ij,...ij->...", requested, requested))
+    return np.divide(a, r, out=np.ones_like(np.asarray(a, dtype=np.float64)), where=r > 0)
+
+
 def _uniform_factor_b(e: np.ndarray, d: np.ndarray) -> np.ndarray:
     """:func:`_uniform_factor` of every env, e and d (B, n, 2): (B,)."""
     a = np.einsum("bij,bij->bi", d, d)
@@ -397,7 +456,7 @@ class ResidualBatchCore(_ExpertCore):
         scale, project, levels, saturation, expert_method: as :class:`ResidualCore`.
     """
 
-    def __init__(self, venv, scale=0.3, project="null", levels=None, saturation="robot",
+    def __init__(self, venv, scale=0.3, project="null", levels=None, saturation="project",
                  expert_method="nsb"):
         sim = getattr(venv, "sim", None)
         if sim is None or not hasattr(venv, "scenario") or not hasattr(sim, "B"):
@@ -492,16 +551,25 @@ class ResidualBatchCore(_ExpertCore):
         if self.saturation == "uniform" and saturated.any():
             beta = _uniform_factor_b(e, d)
             s = np.where(saturated[:, None, None], e + beta[:, None, None] * d, s)
+        elif self.saturation == "project" and saturated.any():
+            if proj is None:
+                dd = _disc_project(e, d, alive)
+            else:
+                dd = _saturation_aware(e, d, proj.project, alive)[0]
+                dd[:, n:] = 0.0
+            s = np.where(saturated[:, None, None], e + dd, s)
         u = _saturate_robots(s)
         if proj is not None:
             violation = proj.violation(u - e)
             broken = proj.on & (violation > _BROKEN_TOL)
         else:
             violation, broken = np.zeros(B), np.zeros(B, dtype=bool)
+        req = np.where(alive[:, :n, None], self.scale * np.clip(residual, -1.0, 1.0), 0.0)
         report = {"expert_action": e[:, :n].reshape(B, -1).copy(),
                   "residual": residual.reshape(B, -1).copy(),
                   "applied_action": u[:, :n].reshape(B, -1).copy(), "null_violation": violation,
-                  "projection_broken": broken, "saturated": saturated}
+                  "projection_broken": broken, "saturated": saturated,
+                  "authority": _authority(u[:, :n] - e[:, :n], req)}
         return u[:, :n], report
 
 
@@ -535,7 +603,7 @@ class ResidualNSBVector(VectorWrapper):
         expert_in_obs: append the expert action to the observation.
     """
 
-    def __init__(self, env, scale=0.3, project="null", levels=None, saturation="robot",
+    def __init__(self, env, scale=0.3, project="null", levels=None, saturation="project",
                  expert_in_obs=True, expert_method="nsb"):
         super().__init__(env)
         self.core = ResidualBatchCore(env.unwrapped, **_core_kwargs(scale, project, levels,
