@@ -20,7 +20,7 @@ $(STAMP): $(PY) pyproject.toml
 setup: $(STAMP)
 
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n 2
 
 demo: $(STAMP)
 	$(VENV)/bin/nsb-gym demo rigid_formation --out demo_out

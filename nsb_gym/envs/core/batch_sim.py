@@ -31,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...controllers import METHODS, combine
+from . import model_errors
 from .batch_world import BatchWorld
 from .embodiment import make_embodiment
 from .geometry import check_inside
@@ -118,6 +119,8 @@ class BatchSim:
         self.world = None
         self.time = np.zeros(self.B)
         self.steps = np.zeros(self.B, dtype=np.int64)
+        self.drift_angle = np.zeros(self.B)  # model errors (config docstring), drawn at reset
+        self.gains = np.ones((self.B, self.n))
         self.snap = self.true_snap = self.metrics = None
         self.expert_states = None
         self._all = np.ones(self.B, dtype=bool)
@@ -143,6 +146,7 @@ class BatchSim:
             p, h, q = self.scenario.initial_state(self.rngs[b])
             check_inside(p, self.layout.arena, self.cfg.robot_radius)
             pos[b], head[b] = p, h
+            self.drift_angle[b], self.gains[b] = model_errors.draw(self.cfg, self.rngs[b], n)
             if ball is not None:
                 ball[b] = q
         full = self.world is None or envs.all()
@@ -155,6 +159,7 @@ class BatchSim:
         self.embodiment.clear(np.broadcast_to(envs[:, None], (B, n)))
         self.last_u[envs] = 0.0
         self.queue[:, envs] = 0.0
+        self.action_history[:, envs] = 0.0
         self.next_cmd_time[envs] = 0.0
         self.collisions_prev[envs] = 0
         self.scenario.reset(envs)
@@ -186,6 +191,7 @@ class BatchSim:
         a = self.embodiment.action_dim
         self.last_u = np.zeros((B, n, a))
         self.queue = np.zeros((self.cfg.command_delay, B, n, a))
+        self.action_history = np.zeros((self.cfg.obs_history, B, n, a))  # newest first
         self.next_cmd_time = np.zeros(B)
         self.collisions_prev = np.zeros(B, dtype=np.int64)
 
@@ -292,6 +298,10 @@ class BatchSim:
         (about to be reset) draw no random numbers and run no mission events."""
         cfg, w = self.cfg, self.world
         live = self._all if envs is None else envs
+        if cfg.obs_history:  # the actions as sent, newest first (envs about to reset: zeroed)
+            h = np.roll(self.action_history, 1, axis=0)
+            h[0] = np.where(self.world.alive[..., None], actions, 0.0)
+            self.action_history = h
         u = self.embodiment.command(actions)
         if cfg.packet_loss > 0:  # each env's draw from its own generator, one mask applied
             draw = np.ones((self.B, self.n))
@@ -344,6 +354,10 @@ class BatchSim:
         if getattr(emb, "needs_expert", False):  # e.g. a vessel taking forces: its controller
             emb.expert_velocity = self.expert_velocities("nsb")  # runs on the expert's velocities
         vel, omega = emb.substeps(old, first, self.true_headings, dtp, k_sub)
+        if cfg.gain_spread > 0:  # model errors (config docstring)
+            vel, omega = vel * self.gains[None, :, :, None], omega * self.gains[None]
+        if cfg.drift_speed > 0:
+            vel = vel + model_errors.drift_velocity(cfg, self.drift_angle[None, :], times.T)[:, :, None]
         ball_v = self.scenario.ball_script(times) if self.layout.ball is not None else None
         self.world.run(vel, omega, ball_v)
 

@@ -46,6 +46,12 @@ class GroundConfig:
     Gaussian position / heading measurement noise (std, m / rad), a command period different from
     the 0.1 s measurement period (the thesis' Bluetooth link: 0.12 s), lost command packets (the
     robot keeps its previous command) and a command delay in control steps.
+
+    Model errors (off by default; the NSB expert models neither): ``drift_speed``, a current that
+    adds a velocity of that speed to every robot, in a direction drawn per episode from the env's
+    generator (turning once per ``drift_period`` s if given); ``gain_spread``, a per-robot actuator
+    gain drawn per episode in [1 - s, 1 + s] that scales the robot's body velocity and turn rate.
+    Both are drawn right after the initial state, only when enabled.
     """
 
     n_robots: int = 6
@@ -66,6 +72,7 @@ class GroundConfig:
     packet_loss: float = 0.0  # probability a robot's command packet is lost in a step
     command_delay: int = 0  # control steps between a command and its application
     expert_in_obs: bool = False  # append the agent's NSB expert action to its observation
+    obs_history: int = 0  # append the agent's last k actions (newest first) to its observation
     n_neighbours: int = 3  # neighbours listed in each observation
     n_obstacles: int = 2  # obstacles listed in each observation
     contact_penalty: float = 1.0  # reward per new contact
@@ -77,6 +84,10 @@ class GroundConfig:
     activation_range: float | None = None  # m, robot-robot rows become active below; None: at d
     obstacle_activation_range: float | None = None  # m, rows of points, segments, the ball; None: d
     ball_feedforward: bool = False  # the ball's measured velocity enters its rows (3.6)
+    # model errors the NSB expert does not model (issue 14): off by default
+    drift_speed: float = 0.0  # m/s, a current of this speed in a direction drawn per episode
+    drift_period: float | None = None  # s, the current's direction turns once per period; None: fixed
+    gain_spread: float = 0.0  # per-robot actuator gain drawn per episode in [1 - s, 1 + s]
 
     #: variant names of the mission (first is the default)
     VARIANTS = ("default",)
@@ -90,10 +101,13 @@ class GroundConfig:
         n_substeps=integer(1), arena=box(), drive=text(),
         position_noise=real(0.0), heading_noise=real(0.0),
         command_period=optional(positive()), packet_loss=real(0.0, 1.0, hi_open=True),
-        command_delay=integer(0), expert_in_obs=boolean(), n_neighbours=integer(0),
+        command_delay=integer(0), expert_in_obs=boolean(), obs_history=integer(0),
+        n_neighbours=integer(0),
         n_obstacles=integer(0), contact_penalty=real(0.0), remove_failed=boolean(),
         obstacle_levels=integer(1), braking=boolean(), activation_range=optional(positive()),
         obstacle_activation_range=optional(positive()), ball_feedforward=boolean(),
+        drift_speed=real(0.0), drift_period=optional(positive()),
+        gain_spread=real(0.0, 1.0, hi_open=True),
     )
 
     def __post_init__(self):
@@ -126,6 +140,9 @@ class GroundConfig:
                    f"{name}: must be None or finite and > 0 m, got {v!r}")
         a = self.arena
         _check(len(a) == 4 and a[0] < a[2] and a[1] < a[3], f"arena: expected (xmin, ymin, xmax, ymax), got {a}")
+        _check(self.drive != "vessel" or (self.drift_speed == 0 and self.gain_spread == 0),
+               "drift_speed/gain_spread: the vessel has its own current and thrusters (current, "
+               "current_variation); use those")
 
     min_robots = 2
 

@@ -30,13 +30,17 @@ __all__ = ["obs_size", "build_observations", "build_observations_batch", "pair_s
 def obs_size(cfg, n_features: int) -> int:
     """Length of one agent's observation: the embodiment's own block (6 entries for the ground
     robots), the alive flag, the mission features, the neighbours, the obstacles and, by option,
-    the expert action."""
+    the expert action (``expert_in_obs``) and the agent's last ``obs_history`` actions, newest
+    first (what a policy needs to correct a model error such as a current: its own commands
+    beside its measured velocity)."""
     from .embodiment import EMBODIMENTS
 
     emb = EMBODIMENTS.get(cfg.drive)
     own = 6 if emb is None else emb.own_size
-    expert = 0 if not cfg.expert_in_obs else (2 if emb is None else emb.action_dim)
-    return own + 1 + n_features + 3 * cfg.n_neighbours + 3 * cfg.n_obstacles + expert
+    a = 2 if emb is None else emb.action_dim
+    expert = a if cfg.expert_in_obs else 0
+    return own + 1 + n_features + 3 * cfg.n_neighbours + 3 * cfg.n_obstacles + expert + \
+        a * cfg.obs_history
 
 
 def _k_nearest(p: np.ndarray, k: int, d2=None, knn=None):
@@ -166,6 +170,10 @@ def build_observations(sim, features: np.ndarray, expert: np.ndarray | None) -> 
         c += 3 * M
     if expert is not None:
         rows[:, c:c + 2] = expert[alive]
+        c += 2
+    if cfg.obs_history:  # (k, n, 2) newest first -> (n, 2 k)
+        rows[:, c:c + 2 * cfg.obs_history] = np.transpose(
+            sim.action_history, (1, 0, 2)).reshape(sim.n, -1)[alive]
     if rows is not out:
         out[alive] = rows
     return out
@@ -223,5 +231,10 @@ def build_observations_batch(sim, features: np.ndarray, expert: np.ndarray | Non
         c += 3 * M
     if expert is not None:
         out[..., c:c + expert.shape[-1]] = expert
+        c += expert.shape[-1]
+    if cfg.obs_history:  # (k, B, n, a) newest first -> (B, n, a k)
+        h = sim.action_history
+        out[..., c:c + h.shape[0] * h.shape[-1]] = np.transpose(h, (1, 2, 0, 3)).reshape(
+            h.shape[1], h.shape[2], -1)
     out[~alive] = 0.0
     return out.astype(np.float32)

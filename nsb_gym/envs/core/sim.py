@@ -32,6 +32,7 @@ from ...controllers.unicycle import point_offset_control, quantize, saturate_uni
 from .geometry import check_inside
 from .observe import kd_neighbours, pair_sq_distances
 from .scenario import Snapshot, StepMetrics
+from . import model_errors
 from .world import World
 
 __all__ = ["MissionSim"]
@@ -76,6 +77,7 @@ class MissionSim:
         self.ball_script = None  # callable t -> (2,) ball velocity, or None
         pos, head = self.scenario.build(self, rng)
         check_inside(pos, self.scenario.arena(), cfg.robot_radius)
+        self.drift_angle, self.gains = model_errors.draw(cfg, rng, self.n)
         self.world.add_robots(pos, head)
         self.time, self.steps = 0.0, 0
         self.cmd_v = np.zeros(self.n)
@@ -83,6 +85,7 @@ class MissionSim:
         self.cmd_u = np.zeros((self.n, 2))
         self.last_u = np.zeros((self.n, 2))
         self.queue = deque([np.zeros((self.n, 2))] * self.cfg.command_delay)
+        self.action_history = np.zeros((cfg.obs_history, self.n, 2))  # newest first
         self.next_cmd_time = 0.0
         self.collisions_prev = 0
         self.refresh()
@@ -177,6 +180,9 @@ class MissionSim:
     def step(self, actions: np.ndarray) -> StepMetrics:
         """Advance one control period with ``actions`` (n_robots, 2) in [-1, 1] (validated)."""
         cfg, w = self.cfg, self.world
+        if cfg.obs_history:  # the agents' actions as sent, newest first
+            self.action_history = np.roll(self.action_history, 1, axis=0)
+            self.action_history[0] = np.where(w.alive[:, None], actions, 0.0)
         # np.clip's bounds, without its dispatch (actions are finite)
         u = _saturate_rows(np.minimum(np.maximum(actions, -1.0), 1.0) * cfg.max_speed, cfg.max_speed)
         if cfg.packet_loss > 0:
@@ -244,6 +250,11 @@ class MissionSim:
             vel = np.empty((k_sub, na, 2))
             np.multiply(speed, np.cos(mid), out=vel[..., 0])
             np.multiply(speed, np.sin(mid), out=vel[..., 1])
+        if cfg.gain_spread > 0:  # model errors (config docstring)
+            g = self.gains[alive]
+            vel, omega = vel * g[None, :, None], omega * g[None, :]
+        if cfg.drift_speed > 0:
+            vel = vel + model_errors.drift_velocity(cfg, self.drift_angle, np.asarray(times))[:, None, :]
         script = self.ball_script
         ball_v = [script(t) for t in times] if script is not None else None
         self.world.run(vel, omega, ball_v)

@@ -32,7 +32,10 @@ error norm below 0.05 m. A swap rolls the slot assignment by n // 2 (diametrical
 even n). The ball starts outside the circle and is pushed straight through it at 0.15 m/s when
 the last swap starts. Duration 100 s.
 
-Variants: ``"switching"`` (default), ``"hard"`` (with the realism options of :data:`REALISM_HARD`).
+Variants: ``"switching"`` (default), ``"hard"`` (with the realism options of :data:`REALISM_HARD`),
+``"drift"`` (ours, issue 14: "switching" in a current of 0.05 m/s whose direction is drawn per
+episode, which the NSB expert does not model; over 16 seeds it costs 2,199 +- 752 of return and
+success falls from 81 % to 44 %, ``benchmarks/model_errors.py``).
 
 Agent features (entries 7-11): barycenter error (2, m), own formation error (2, m), and the
 number of swaps done (1, count).
@@ -67,7 +70,7 @@ LITERAL_OBSTACLE_RULE = dict(LITERAL_SUPERVISOR, gain_obstacle=1.0)
 class CircularFormationConfig(GroundConfig):
     """Mission 3 parameters (m, s)."""
 
-    VARIANTS = ("switching", "hard")
+    VARIANTS = ("switching", "hard", "drift")
     RULES = dict(barycenter=point(), radius=positive(), n_swaps=integer(0),
                  swap_threshold=positive(), safe_distance=positive(),
                  ball_safe_distance=positive(), gain_obstacle=positive(),
@@ -104,7 +107,7 @@ class CircularFormationScenario(Scenario):
 
     name = "circular_formation"
     config_cls = CircularFormationConfig
-    variant_defaults = {"switching": {}, "hard": {}}
+    variant_defaults = {"switching": {}, "hard": {}, "drift": {"drift_speed": 0.05}}
     n_features = 5
     reward_weights = {"obstacle": 1.0, "barycenter": 1.0, "formation": 0.5}
     error_scales = {"obstacle": 0.05, "barycenter": 0.1, "formation": 0.3}

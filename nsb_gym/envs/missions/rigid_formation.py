@@ -24,6 +24,10 @@ Variants
     scripted path at 0.15 m/s from t = 3 s, crosses the formation. Safe distance 0.20 m between
     robots and 0.35 m from the ball; Lambda_f = 2 I12, lambda_o = 1; 40 s.
     ``"hard"``: "open" with the realism options of :data:`REALISM_HARD`.
+    ``"drift"`` (ours, issue 14): "open" in a current of 0.05 m/s whose direction is drawn per
+    episode (``drift_speed``), a model error the NSB expert does not model: over 16 seeds it
+    costs the expert 698 +- 293 of return and all its successes (88 % -> 0 %;
+    ``benchmarks/model_errors.py``).
 
 Obstacle supervisor (our choice, as in mission 3; the thesis reports the missions "avoiding the
 collisions" but not how its supervisor got there). With the literal rule (one closest obstacle
@@ -69,7 +73,7 @@ LITERAL_OBSTACLE_RULE = dict(LITERAL_SUPERVISOR)
 class RigidFormationConfig(GroundConfig):
     """Mission 2 parameters (thesis defaults; m, rad, s)."""
 
-    VARIANTS = ("open", "static_obstacles", "dynamic_obstacle", "hard")
+    VARIANTS = ("open", "static_obstacles", "dynamic_obstacle", "hard", "drift")
     RULES = dict(barycenter=point(), line_angle=real(), spacing=positive(),
                  switch_time=optional(real(0.0)), safe_distance=positive(),
                  ball_safe_distance=positive(), gain_obstacle=positive(),
@@ -113,6 +117,7 @@ class RigidFormationScenario(Scenario):
     variant_defaults = {
         "open": {},
         "hard": {},
+        "drift": {"drift_speed": 0.05},
         "static_obstacles": {"segments": _SEGMENTS_B},
         "dynamic_obstacle": {"n_robots": 6, "duration": 40.0, "barycenter": (0.75, 0.90),
                              "line_angle": float(np.deg2rad(65.0)), "safe_distance": 0.20,

@@ -1,0 +1,29 @@
+"""Model errors the NSB expert does not model (issue 14): a current and actuator gains.
+
+Both single and batched sims use these, so that env b of a batch replays the single env seeded
+the same way: :func:`draw` takes one env's generator right after its initial state (and draws
+nothing when both errors are off), :func:`drift_velocity` is the current at given times.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["draw", "drift_velocity"]
+
+
+def draw(cfg, rng: np.random.Generator, n: int):
+    """One episode's current direction (rad) and per-robot gains (n,), from ``rng``: the angle
+    first (if ``drift_speed`` > 0), then the gains (if ``gain_spread`` > 0)."""
+    angle = float(rng.uniform(0.0, 2.0 * np.pi)) if cfg.drift_speed > 0 else 0.0
+    s = cfg.gain_spread
+    gains = rng.uniform(1.0 - s, 1.0 + s, n) if s > 0 else np.ones(n)
+    return angle, gains
+
+
+def drift_velocity(cfg, angle, times):
+    """The current (..., 2) m/s at ``times`` (...) s for the episode's ``angle`` (broadcast)."""
+    t = np.asarray(times, float)
+    a = np.asarray(angle, float) + (np.zeros_like(t) if cfg.drift_period is None
+                                    else 2.0 * np.pi * t / cfg.drift_period)
+    return cfg.drift_speed * np.stack([np.cos(a), np.sin(a)], axis=-1)
