@@ -1,12 +1,14 @@
 """The NSB expert under model errors it does not model (issue 14, item 2): the gap to the ideal.
 
     python benchmarks/model_errors.py [--seeds 16] [--missions ...] [--drift 0.05 0.1] [--spread 0.3]
+        [--lag 0.3] [--delay 2]
 
 For every ground mission (its default variant) runs the NSB expert on ``--seeds`` seeds (one
 batched env, env b seeded b) for a whole episode, ideal and with each model error:
 
 * ``drift_speed`` (m/s): a current in a direction drawn per episode (``drift_period=None``);
 * ``gain_spread``: per-robot actuator gains drawn per episode in [1 - s, 1 + s];
+* ``velocity_lag`` (s) with ``--delay`` steps of ``command_delay``: the actuator lag;
 
 and prints the return (mean and the 95 % half-width over seeds), the mean over the episode of
 the task errors below the obstacle task (their sum, m), the success rate at the end, the median
@@ -59,8 +61,11 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=16)
     ap.add_argument("--missions", nargs="+", default=list(GROUND))
-    ap.add_argument("--drift", type=float, nargs="+", default=[0.05, 0.1])
-    ap.add_argument("--spread", type=float, nargs="+", default=[0.3])
+    ap.add_argument("--drift", type=float, nargs="*", default=[0.05, 0.1])
+    ap.add_argument("--spread", type=float, nargs="*", default=[0.3])
+    ap.add_argument("--lag", type=float, nargs="+", default=[0.3],
+                    help="velocity_lag time constants (s), each with --delay steps of delay")
+    ap.add_argument("--delay", type=int, default=2, help="command_delay with each --lag")
     args = ap.parse_args()
     print(f"NSB expert, seeds 0..{args.seeds - 1}, each mission's default variant")
     print("| mission | model error | return | gap in return | mean task error (m) | gap in error "
@@ -69,7 +74,9 @@ def main():
     for mission in args.missions:
         base = run(mission, args.seeds)
         cases = [("ideal", {})] + [(f"drift {d} m/s", {"drift_speed": d}) for d in args.drift] + \
-            [(f"gain spread {s}", {"gain_spread": s}) for s in args.spread]
+            [(f"gain spread {s}", {"gain_spread": s}) for s in args.spread] + \
+            [(f"lag {t} s + {args.delay} steps", {"velocity_lag": t, "command_delay": args.delay})
+             for t in args.lag]
         for name, kw in cases:
             ret, err, ok, t1, c = base if not kw else run(mission, args.seeds, **kw)
             dr, de = ret - base[0], err - base[1]

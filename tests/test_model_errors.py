@@ -108,3 +108,36 @@ def test_obs_history_appends_the_agents_last_actions_newest_first(mission):
         o = single.step({ag: a[0, i] for i, ag in enumerate(single.agents)})[0]
     np.testing.assert_allclose(o[single.agents[0]][-k * d:].reshape(k, d)[0], sent[-1][0, 0],
                                atol=1e-7)
+
+
+def test_velocity_lag_is_a_first_order_lag_of_the_body_velocities():
+    """A holonomic robot commanded 0.2 m/s from rest is driven at 0.2 (1 - exp(-t / tau)) m/s
+    (the applied velocity of the last sub-step), and moves less than without the lag."""
+    tau = 0.3
+    env = load("barycenter_variance").parallel_env(drive="holonomic", n_robots=2,
+                                                   velocity_lag=tau)
+    env.reset(seed=0)
+    p0 = env.positions.copy()
+    for k in range(1, 6):
+        env.step({a: np.array([0.5, 0.0], np.float32) for a in env.agents})
+        v = env.sim.lag_v[:, 0]
+        np.testing.assert_allclose(v, 0.2 * (1 - np.exp(-0.1 * k / tau)), rtol=1e-9)
+    moved = env.positions[:, 0] - p0[:, 0]
+    assert (moved > 0.03).all() and (moved < 0.2 * 0.5 - 0.03).all()
+
+
+@pytest.mark.parametrize("mission", ["rigid_formation", "escort"])
+def test_batched_env_i_replays_the_single_env_with_velocity_lag(mission):
+    mod = load(mission)
+    kw = dict(velocity_lag=0.3, command_delay=2)
+    vec = mod.VectorEnv(num_envs=2, **kw)
+    vec.reset(seed=5)
+    singles = [mod.parallel_env(**kw) for _ in range(2)]
+    for i, e in enumerate(singles):
+        e.reset(seed=5 + i)
+    for _ in range(200 if mission == "escort" else 60):  # the escort: across its robot loss
+        vec.step(vec.expert_action())
+        for e in singles:
+            e.step(e.expert_actions())
+    for i, e in enumerate(singles):
+        np.testing.assert_allclose(vec.positions[i][vec.alive[i]], e.positions, atol=1e-9)

@@ -121,6 +121,7 @@ class BatchSim:
         self.steps = np.zeros(self.B, dtype=np.int64)
         self.drift_angle = np.zeros(self.B)  # model errors (config docstring), drawn at reset
         self.gains = np.ones((self.B, self.n))
+        self.lag_v, self.lag_w = np.zeros((self.B, self.n, 2)), np.zeros((self.B, self.n))
         self.snap = self.true_snap = self.metrics = None
         self.expert_states = None
         self._all = np.ones(self.B, dtype=bool)
@@ -160,6 +161,7 @@ class BatchSim:
         self.last_u[envs] = 0.0
         self.queue[:, envs] = 0.0
         self.action_history[:, envs] = 0.0
+        self.lag_v[envs], self.lag_w[envs] = 0.0, 0.0
         self.next_cmd_time[envs] = 0.0
         self.collisions_prev[envs] = 0
         self.scenario.reset(envs)
@@ -354,7 +356,12 @@ class BatchSim:
         if getattr(emb, "needs_expert", False):  # e.g. a vessel taking forces: its controller
             emb.expert_velocity = self.expert_velocities("nsb")  # runs on the expert's velocities
         vel, omega = emb.substeps(old, first, self.true_headings, dtp, k_sub)
-        if cfg.gain_spread > 0:  # model errors (config docstring)
+        if cfg.velocity_lag > 0:  # model errors (config docstring)
+            vel, omega, self.lag_v, self.lag_w = model_errors.lag(cfg, dtp, vel, omega,
+                                                                  self.lag_v, self.lag_w)
+            dead = ~self.world.alive
+            self.lag_v[dead], self.lag_w[dead] = 0.0, 0.0
+        if cfg.gain_spread > 0:
             vel, omega = vel * self.gains[None, :, :, None], omega * self.gains[None]
         if cfg.drift_speed > 0:
             vel = vel + model_errors.drift_velocity(cfg, self.drift_angle[None, :], times.T)[:, :, None]

@@ -51,7 +51,10 @@ class GroundConfig:
     adds a velocity of that speed to every robot, in a direction drawn per episode from the env's
     generator (turning once per ``drift_period`` s if given); ``gain_spread``, a per-robot actuator
     gain drawn per episode in [1 - s, 1 + s] that scales the robot's body velocity and turn rate.
-    Both are drawn right after the initial state, only when enabled.
+    Both are drawn right after the initial state, only when enabled. ``velocity_lag`` (s): the
+    body velocities and turn rates follow the drive's through a first-order lag (exact per
+    physics sub-step: ``v += (1 - exp(-dt / tau)) (v_drive - v)``), from rest at each reset;
+    with ``command_delay`` it is the issue's actuator lag.
     """
 
     n_robots: int = 6
@@ -88,6 +91,7 @@ class GroundConfig:
     drift_speed: float = 0.0  # m/s, a current of this speed in a direction drawn per episode
     drift_period: float | None = None  # s, the current's direction turns once per period; None: fixed
     gain_spread: float = 0.0  # per-robot actuator gain drawn per episode in [1 - s, 1 + s]
+    velocity_lag: float = 0.0  # s, first-order lag of the robots' body velocities; 0: none
 
     #: variant names of the mission (first is the default)
     VARIANTS = ("default",)
@@ -107,7 +111,7 @@ class GroundConfig:
         obstacle_levels=integer(1), braking=boolean(), activation_range=optional(positive()),
         obstacle_activation_range=optional(positive()), ball_feedforward=boolean(),
         drift_speed=real(0.0), drift_period=optional(positive()),
-        gain_spread=real(0.0, 1.0, hi_open=True),
+        gain_spread=real(0.0, 1.0, hi_open=True), velocity_lag=real(0.0),
     )
 
     def __post_init__(self):
@@ -140,9 +144,10 @@ class GroundConfig:
                    f"{name}: must be None or finite and > 0 m, got {v!r}")
         a = self.arena
         _check(len(a) == 4 and a[0] < a[2] and a[1] < a[3], f"arena: expected (xmin, ymin, xmax, ymax), got {a}")
-        _check(self.drive != "vessel" or (self.drift_speed == 0 and self.gain_spread == 0),
-               "drift_speed/gain_spread: the vessel has its own current and thrusters (current, "
-               "current_variation); use those")
+        _check(self.drive != "vessel" or (self.drift_speed == 0 and self.gain_spread == 0
+                                          and self.velocity_lag == 0),
+               "drift_speed/gain_spread/velocity_lag: the vessel has its own current and "
+               "thrusters (current, current_variation, actuator_lag); use those")
 
     min_robots = 2
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["draw", "drift_velocity"]
+__all__ = ["draw", "drift_velocity", "lag"]
 
 
 def draw(cfg, rng: np.random.Generator, n: int):
@@ -27,3 +27,17 @@ def drift_velocity(cfg, angle, times):
     a = np.asarray(angle, float) + (np.zeros_like(t) if cfg.drift_period is None
                                     else 2.0 * np.pi * t / cfg.drift_period)
     return cfg.drift_speed * np.stack([np.cos(a), np.sin(a)], axis=-1)
+
+
+def lag(cfg, dt, vel, omega, state_v, state_w):
+    """``velocity_lag``: the sub-step velocities (k, ..., 2) and rates (k, ...) after a
+    first-order lag from the applied ``state_v`` (..., 2), ``state_w`` (...); returns them and the
+    new state (the last sub-step's)."""
+    a = 1.0 - np.exp(-dt / cfg.velocity_lag)
+    out_v, out_w = np.empty_like(vel), np.empty_like(omega)
+    v, w = state_v, state_w
+    for s in range(vel.shape[0]):
+        v = v + a * (vel[s] - v)
+        w = w + a * (omega[s] - w)
+        out_v[s], out_w[s] = v, w
+    return out_v, out_w, v, w

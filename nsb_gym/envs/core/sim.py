@@ -78,6 +78,7 @@ class MissionSim:
         pos, head = self.scenario.build(self, rng)
         check_inside(pos, self.scenario.arena(), cfg.robot_radius)
         self.drift_angle, self.gains = model_errors.draw(cfg, rng, self.n)
+        self.lag_v, self.lag_w = np.zeros((self.n, 2)), np.zeros(self.n)  # velocity_lag state
         self.world.add_robots(pos, head)
         self.time, self.steps = 0.0, 0
         self.cmd_v = np.zeros(self.n)
@@ -250,7 +251,12 @@ class MissionSim:
             vel = np.empty((k_sub, na, 2))
             np.multiply(speed, np.cos(mid), out=vel[..., 0])
             np.multiply(speed, np.sin(mid), out=vel[..., 1])
-        if cfg.gain_spread > 0:  # model errors (config docstring)
+        if cfg.velocity_lag > 0:  # model errors (config docstring)
+            vel, omega, lv, lw = model_errors.lag(cfg, dtp, vel, omega, self.lag_v[alive],
+                                                  self.lag_w[alive])
+            self.lag_v[~alive], self.lag_w[~alive] = 0.0, 0.0
+            self.lag_v[alive], self.lag_w[alive] = lv, lw
+        if cfg.gain_spread > 0:
             g = self.gains[alive]
             vel, omega = vel * g[None, :, None], omega * g[None, :]
         if cfg.drift_speed > 0:
