@@ -29,10 +29,10 @@ from abc import ABC, abstractmethod
 import numpy as np
 
 from ...controllers.unicycle import point_offset_control, quantize, saturate_unicycle
-from .fields import boolean, choice, optional, positive, real
+from .fields import boolean, choice, nonempty_tuple, optional, positive, real
 
 __all__ = ["Embodiment", "Khepera", "HolonomicDisc", "Vessel", "Antenna", "EMBODIMENTS",
-           "make_embodiment"]
+           "make_embodiment", "antenna_radio"]
 
 
 class Embodiment(ABC):
@@ -201,18 +201,6 @@ class Khepera(Embodiment):
         np.multiply(speed, np.cos(mid), out=vel[..., 0])
         np.multiply(speed, np.sin(mid), out=vel[..., 1])
         return vel, omega
-
-
-def rule_tuple_positive():
-    """A rule: a non-empty tuple of positive finite numbers."""
-    from .fields import rule as make_rule
-
-    def ok(v):
-        if not isinstance(v, (tuple, list)) or not v:
-            return False
-        return all(positive()(x) is None for x in v)
-
-    return make_rule("a non-empty tuple of finite numbers > 0", ok)
 
 
 def _triple(rule):
@@ -414,6 +402,27 @@ class Vessel(Embodiment):
                 "body_velocities": self.nu.copy(), "forces": self.tau.copy()}
 
 
+def antenna_radio(cfg, n: int):
+    """The radio of ``n`` MANET slots: power levels, r_max and d_max, each (n,).
+
+    The ``cfg.n_robots`` antennas come first, then the robot. r_max is (5.11)
+    (:func:`~nsb_gym.controllers.manet.transmission_range`), d_max = (1 - comfort_margin) r_max
+    (5.12).
+    """
+    from ...controllers.manet import transmission_range
+
+    m = int(cfg.n_robots)
+    power = np.full(n, float(cfg.power))
+    if cfg.antenna_power is not None:
+        if len(cfg.antenna_power) != m:
+            raise ValueError(f"antenna_power: expected {m} powers (one per antenna), got "
+                             f"{len(cfg.antenna_power)}")
+        power[:m] = np.asarray(cfg.antenna_power, float)
+    r_max = transmission_range(power, r_ref=float(cfg.radio_range),
+                               path_loss_exponent=float(cfg.path_loss))
+    return power, r_max, (1.0 - float(cfg.comfort_margin)) * r_max
+
+
 class Antenna(HolonomicDisc):
     """A mobile radio antenna (thesis 5.2): a holonomic point whose planar reference is its
     velocity, with a radio.
@@ -434,27 +443,16 @@ class Antenna(HolonomicDisc):
     glyph = "disc"
     RULES = dict(Embodiment.RULES, robot_speed=positive(), radio_range=positive(),
                  power=positive(), path_loss=real(1.0), comfort_margin=real(0.0, 1.0, True, True),
-                 d_min=positive(), antenna_power=optional(rule_tuple_positive()))
+                 d_min=positive(), antenna_power=optional(nonempty_tuple(positive())))
 
     def __init__(self, cfg, n_envs, n):
         super().__init__(cfg, n_envs, n)
-        from ...controllers.manet import transmission_range
-
         m = int(cfg.n_robots)
         self.n_antennas = m
         lim = np.full(self.n, float(cfg.max_speed))
         lim[m:] = float(cfg.robot_speed)
         self._limit = lim
-        power = np.full(self.n, float(cfg.power))
-        if cfg.antenna_power is not None:
-            if len(cfg.antenna_power) != m:
-                raise ValueError(f"antenna_power: expected {m} powers (one per antenna), got "
-                                 f"{len(cfg.antenna_power)}")
-            power[:m] = np.asarray(cfg.antenna_power, float)
-        self.power = power
-        self.r_max = transmission_range(power, r_ref=float(cfg.radio_range),
-                                        path_loss_exponent=float(cfg.path_loss))
-        self.d_max = (1.0 - float(cfg.comfort_margin)) * self.r_max
+        self.power, self.r_max, self.d_max = antenna_radio(cfg, self.n)
         self.d_min = np.full(self.n, float(cfg.d_min))
         if (self.d_min >= self.d_max).any():
             raise ValueError(f"d_min: {cfg.d_min} m must be below every node's d_max "

@@ -17,7 +17,7 @@ import numbers
 import numpy as np
 
 __all__ = ["validate_fields", "real", "integer", "boolean", "choice", "text", "optional", "point",
-           "box", "points", "segments", "timed", "pair", "positive", "rule"]
+           "box", "points", "segments", "timed", "pair", "positive", "rule", "nonempty_tuple"]
 
 
 class _Rule:
@@ -125,6 +125,13 @@ def points() -> _Rule:
     pt = point()
     return _Rule("a sequence of points (x, y) of finite numbers",
                  lambda v: (t := _tuple_of(v, None)) is not None and all(pt(x) is None for x in t))
+
+
+def nonempty_tuple(item) -> _Rule:
+    """A non-empty tuple or list whose every entry ``item`` allows."""
+    return _Rule(f"a non-empty tuple of {item.doc}",
+                 lambda v: isinstance(v, (tuple, list)) and len(v) > 0
+                 and all(item(x) is None for x in v))
 
 
 def segments() -> _Rule:

@@ -98,12 +98,21 @@ from ...controllers.manet import (
     bridge,
     link_graph,
     link_limits,
-    transmission_range,
     virtual_chain,
 )
 from ..core.batch_scenario import BatchScenario, Layout
 from ..core.config import GroundConfig
-from ..core.fields import boolean, choice, optional, point, positive, real, rule
+from ..core.embodiment import antenna_radio
+from ..core.fields import (
+    boolean,
+    choice,
+    nonempty_tuple,
+    optional,
+    point,
+    positive,
+    real,
+    rule,
+)
 from ..core.supervisor import ObstacleLevels
 
 __all__ = ["ManetConfig", "ManetBatch", "OBSTACLE_WALLS", "BUILDING_WALLS", "BUILDING_ROUTE",
@@ -129,15 +138,6 @@ BUILDING_WALLS = (
 BUILDING_ROUTE = ((25.0, 40.0), (20.0, 70.0), (40.0, 100.0), (80.0, 100.0), (90.0, 65.0))
 
 
-def _route_rule():
-    def ok(v):
-        if not isinstance(v, (tuple, list)) or not v:
-            return False
-        return all(point()(q) is None for q in v)
-
-    return rule("a non-empty tuple of (x, y) points", ok)
-
-
 @dataclass(frozen=True)
 class ManetConfig(GroundConfig):
     """MANET parameters (thesis 5.2.5 where it gives them; m, s)."""
@@ -145,8 +145,8 @@ class ManetConfig(GroundConfig):
     VARIANTS = ("obstacles", "building", "hard")
     RULES = dict(safe_distance=positive(), obstacle_distance=positive(),
                  gain_obstacle=positive(), gain_connection=positive(), gain_goal=positive(),
-                 base=point(), robot_start=point(), route=optional(_route_rule()),
-                 antenna_start=optional(_route_rule()),
+                 base=point(), robot_start=point(), route=optional(nonempty_tuple(point())),
+                 antenna_start=optional(nonempty_tuple(point())),
                  start_box=positive(), waypoint_tolerance=positive(),
                  goal_tolerance=positive(), priority_order=choice(*ORDERS),
                  pull_distance=optional(positive()), robot_agent=boolean(),
@@ -322,16 +322,8 @@ class ManetBatch(BatchScenario):
         self.hops = np.zeros(B, dtype=np.int64)
         self.failed = np.zeros(B, dtype=bool)
         self._tables = None
-        pw = np.full(m + 1, float(cfg.power))
-        if cfg.antenna_power is not None:
-            if len(cfg.antenna_power) != m:
-                raise ValueError(f"antenna_power: expected {m} powers (one per antenna), got "
-                                 f"{len(cfg.antenna_power)}")
-            pw[:m] = np.asarray(cfg.antenna_power, float)
         #: (m + 1,) r_max and d_max of the antennas and the robot (the embodiment's radio)
-        self._r_max = transmission_range(pw, r_ref=cfg.radio_range,
-                                         path_loss_exponent=cfg.path_loss)
-        self._d_max = (1.0 - float(cfg.comfort_margin)) * self._r_max
+        _, self._r_max, self._d_max = antenna_radio(cfg, m + 1)
 
     # slots --------------------------------------------------------------------------------
     @property
@@ -354,7 +346,7 @@ class ManetBatch(BatchScenario):
         return Layout(self.arena(), points=self.base[None], point_radius=1.0,
                       segments=self._walls, segment_radius=0.5)
 
-    def _radio(self, emb=None):
+    def _radio(self):
         """r_max of the nodes [base, antennas..., robot] (N,) m: the base's at power 1."""
         return np.concatenate([[float(self.cfg.radio_range)], self._r_max])
 
@@ -366,7 +358,7 @@ class ManetBatch(BatchScenario):
 
         cfg = self.cfg
         m = self.m
-        r_nodes = np.concatenate([[cfg.radio_range], self._r_max])
+        r_nodes = self._radio()
         robot = np.asarray(cfg.robot_start, float)
         if cfg.antenna_start is not None:  # given: used as they are (no draw)
             return np.vstack([np.asarray(cfg.antenna_start, float), robot]), np.zeros(m + 1), None
@@ -432,7 +424,7 @@ class ManetBatch(BatchScenario):
         snap = sim.snap
         alive = snap.alive[:, :m]
         prev = self._compact(self.chain, alive)
-        r_nodes = self._radio(sim.embodiment)
+        r_nodes = self._radio()
         vc = virtual_chain(self.base, snap.positions[:, :m], snap.positions[:, m],
                            r_nodes[:m + 1], previous=prev, alive=alive, search=cfg.chain_search)
         self.chain[envs] = vc.chain[envs]
@@ -616,7 +608,7 @@ class ManetBatch(BatchScenario):
         rings = [(p[i], self._d_max[i]) for i in range(m) if al[i]]
         q = np.vstack([self.base, p])
         ok = np.r_[True, al]
-        r_nodes = self._radio(sim.embodiment)
+        r_nodes = self._radio()
         G = link_graph(q[None], r_nodes[None], alive=ok[None])[0]
         G = G & G.T
         links = [(q[i], q[j]) for i in range(m + 2) for j in range(i + 1, m + 2) if G[i, j]]
