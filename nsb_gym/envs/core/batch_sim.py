@@ -125,6 +125,7 @@ class BatchSim:
         self.snap = self.true_snap = self.metrics = None
         self.expert_states = None
         self._all = np.ones(self.B, dtype=bool)
+        self._expert_cache = None  # (snapshot, method, expert actions) of expert_actions
         self._command_state()
 
     # ------------------------------------------------------------------ reset
@@ -290,8 +291,16 @@ class BatchSim:
 
     def expert_actions(self, method: str = "nsb") -> np.ndarray:
         """Expert actions (B, n, action_dim) in [-1, 1] (zeros for lost robots): the
-        embodiment's action for the expert velocities (a planar reference: ``v / max_speed``)."""
-        return self.embodiment.expert_action(self.expert_velocities(method))
+        embodiment's action for the expert velocities (a planar reference: ``v / max_speed``).
+
+        Computed once per measured snapshot and method (a copy is returned): the env's
+        ``expert_action()`` and the scripted slots' actions of the step that follows share it."""
+        cached = self._expert_cache
+        if cached is not None and cached[0] is self.snap and cached[1] == method:
+            return cached[2].copy()
+        a = self.embodiment.expert_action(self.expert_velocities(method))
+        self._expert_cache = (self.snap, method, a)
+        return a.copy()
 
     # ------------------------------------------------------------------ step
     def step(self, actions: np.ndarray, envs=None) -> BatchMetrics:
