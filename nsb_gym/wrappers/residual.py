@@ -24,8 +24,9 @@ The wrappers report in ``info``: ``expert_action``, ``residual`` (the policy's r
 in action units per task unit, 0 with an exact projection), ``projection_broken`` (violation above
 1e-9 while projecting), ``saturated`` and ``authority`` (the norm of the applied correction
 ``u - u_nsb`` over the norm of the requested one ``scale * residual``, 1 when nothing is
-requested: how much of the policy's action reaches the robots). With ``expert_in_obs=True`` the expert action is appended
-to the observation (the agent's own 2 entries in the parallel version).
+requested: how much of the policy's action reaches the robots). With ``expert_in_obs=True`` the
+expert action is appended to the observation (the agent's own 2 entries in the parallel
+version).
 
 :class:`ResidualNSBVector` is :class:`ResidualNSB` for the B envs of a native batched env at once
 (:class:`ResidualBatchCore`, the batched projector of :mod:`nsb_gym.controllers.projection`).
@@ -61,10 +62,7 @@ PROJECT_ITERATIONS = 30
 def _disc_project(e: np.ndarray, x: np.ndarray, mask=None) -> np.ndarray:
     """The correction (..., n, 2) nearest to ``x`` that keeps every robot's command
     ``e_i + x_i`` in the unit disc (``mask``: robots it applies to; others 0)."""
-    w = e + x
-    norm = np.sqrt(np.einsum("...j,...j->...", w, w))
-    w = w * np.minimum(1.0, np.divide(1.0, norm, out=np.ones_like(norm), where=norm > 1.0))[..., None]
-    out = w - e
+    out = _saturate_robots(e + x) - e
     return out if mask is None else np.where(mask[..., None], out, 0.0)
 
 
@@ -74,7 +72,7 @@ def _saturation_aware(e: np.ndarray, d: np.ndarray, project, mask=None,
     both the protected null space and every robot's speed disc, by Dykstra's alternating
     projections (``project``: the null-space projector; the disc projection is closed-form per
     robot), ended by a null-space projection and the uniform factor, so ``J delta = 0`` holds
-    exactly and every command stays in its disc. Returns (delta, beta) ((..., n, 2), (...))."""
+    exactly and every command stays in its disc. Returns delta (..., n, 2)."""
     y = d
     p = np.zeros_like(d)
     q = np.zeros_like(d)
@@ -86,8 +84,9 @@ def _saturation_aware(e: np.ndarray, d: np.ndarray, project, mask=None,
         y = y_new
     if mask is not None:
         y = np.where(mask[..., None], y, 0.0)
-    beta = _uniform_factor_b(e, y) if e.ndim == 3 else np.float64(_uniform_factor(e, y))
-    return y * np.asarray(beta)[..., None, None], beta
+    if e.ndim == 3:
+        return y * _uniform_factor_b(e, y)[:, None, None]
+    return y * _uniform_factor(e, y)
 
 
 def _check_options(scale, project, levels, saturation, expert_method) -> None:
@@ -220,7 +219,7 @@ class ResidualCore(_ExpertCore):
                 s = e + _disc_project(e, d)
             else:
                 dd = np.zeros_like(d)
-                dd[alive] = _saturation_aware(e[alive], d[alive], proj.project)[0]
+                dd[alive] = _saturation_aware(e[alive], d[alive], proj.project)
                 s = e + dd
         u = saturate(s, 1.0)
         violation = proj.violation((u - e)[alive]) if proj is not None else 0.0
@@ -414,14 +413,14 @@ def _uniform_factor_b(e: np.ndarray, d: np.ndarray) -> np.ndarray:
 
 
 def _saturate_robots(s: np.ndarray) -> np.ndarray:
-    """Per-robot norm saturation at 1 of (B, n, 2) commands.
+    """Per-robot norm saturation at 1 of (..., n, 2) commands (e.g. (B, n, 2)).
 
     ``saturate(s[b], 1.0)`` of every env, the same arithmetic (rows within the disc are scaled
     by exactly 1).
     """
-    norm = np.sqrt(np.einsum("bij,bij->bi", s, s))
+    norm = np.sqrt(np.einsum("...ij,...ij->...i", s, s))
     scale = np.minimum(1.0, np.divide(1.0, norm, out=np.ones_like(norm), where=norm > 1.0))
-    return s * scale[:, :, None]
+    return s * scale[..., None]
 
 
 def _where_env(envs: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -555,7 +554,7 @@ class ResidualBatchCore(_ExpertCore):
             if proj is None:
                 dd = _disc_project(e, d, alive)
             else:
-                dd = _saturation_aware(e, d, proj.project, alive)[0]
+                dd = _saturation_aware(e, d, proj.project, alive)
                 dd[:, n:] = 0.0
             s = np.where(saturated[:, None, None], e + dd, s)
         u = _saturate_robots(s)

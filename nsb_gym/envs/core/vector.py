@@ -165,7 +165,7 @@ class NSBVectorEnv(ReplayCopy, VectorEnv):
         (B, n_slots, d) (the scenario's ``n_agents`` < ``n_slots``); else ``a``."""
         if self.n_slots == self.n_robots:
             return a
-        full = self.sim.expert_actions("nsb").copy()
+        full = self.sim.expert_actions("nsb")  # a copy
         full[:, :self.n_robots] = a
         return full
 
