@@ -365,15 +365,12 @@ class BatchSim:
         if getattr(emb, "needs_expert", False):  # e.g. a vessel taking forces: its controller
             emb.expert_velocity = self.expert_velocities("nsb")  # runs on the expert's velocities
         vel, omega = emb.substeps(old, first, self.true_headings, dtp, k_sub)
-        if cfg.velocity_lag > 0:  # model errors (config docstring)
-            vel, omega, self.lag_v, self.lag_w = model_errors.lag(cfg, dtp, vel, omega,
-                                                                  self.lag_v, self.lag_w)
+        if cfg.velocity_lag > 0 or cfg.gain_spread > 0 or cfg.drift_speed > 0:  # model errors
+            vel, omega, self.lag_v, self.lag_w = model_errors.apply(
+                cfg, dtp, vel, omega, times.T, self.drift_angle, self.gains, self.lag_v,
+                self.lag_w)
             dead = ~self.world.alive
             self.lag_v[dead], self.lag_w[dead] = 0.0, 0.0
-        if cfg.gain_spread > 0:
-            vel, omega = vel * self.gains[None, :, :, None], omega * self.gains[None]
-        if cfg.drift_speed > 0:
-            vel = vel + model_errors.drift_velocity(cfg, self.drift_angle[None, :], times.T)[:, :, None]
         ball_v = self.scenario.ball_script(times) if self.layout.ball is not None else None
         self.world.run(vel, omega, ball_v)
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["draw", "drift_velocity", "lag"]
+__all__ = ["draw", "drift_velocity", "lag", "apply"]
 
 
 def draw(cfg, rng: np.random.Generator, n: int):
@@ -41,3 +41,18 @@ def lag(cfg, dt, vel, omega, state_v, state_w):
         w = w + a * (omega[s] - w)
         out_v[s], out_w[s] = v, w
     return out_v, out_w, v, w
+
+
+def apply(cfg, dt, vel, omega, times, angle, gains, lag_v, lag_w):
+    """The model errors on one period's sub-step velocities (k, ..., 2) and rates (k, ...), in
+    order: ``velocity_lag`` from the state ``lag_v`` (..., 2), ``lag_w`` (...), then the gains
+    (...) and the current at ``times`` (k, envs...) for the episode's ``angle``. The same for
+    the single sim (robots (na,)) and the batched one (envs x slots (B, n)). Returns
+    (vel, omega, lag_v, lag_w), the lag state unchanged without ``velocity_lag``."""
+    if cfg.velocity_lag > 0:
+        vel, omega, lag_v, lag_w = lag(cfg, dt, vel, omega, lag_v, lag_w)
+    if cfg.gain_spread > 0:
+        vel, omega = vel * gains[..., None], omega * gains
+    if cfg.drift_speed > 0:
+        vel = vel + drift_velocity(cfg, angle, times)[..., None, :]
+    return vel, omega, lag_v, lag_w

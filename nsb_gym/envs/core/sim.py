@@ -251,16 +251,12 @@ class MissionSim:
             vel = np.empty((k_sub, na, 2))
             np.multiply(speed, np.cos(mid), out=vel[..., 0])
             np.multiply(speed, np.sin(mid), out=vel[..., 1])
-        if cfg.velocity_lag > 0:  # model errors (config docstring)
-            vel, omega, lv, lw = model_errors.lag(cfg, dtp, vel, omega, self.lag_v[alive],
-                                                  self.lag_w[alive])
+        if cfg.velocity_lag > 0 or cfg.gain_spread > 0 or cfg.drift_speed > 0:  # model errors
+            vel, omega, lv, lw = model_errors.apply(
+                cfg, dtp, vel, omega, np.asarray(times), self.drift_angle, self.gains[alive],
+                self.lag_v[alive], self.lag_w[alive])
             self.lag_v[~alive], self.lag_w[~alive] = 0.0, 0.0
             self.lag_v[alive], self.lag_w[alive] = lv, lw
-        if cfg.gain_spread > 0:
-            g = self.gains[alive]
-            vel, omega = vel * g[None, :, None], omega * g[None, :]
-        if cfg.drift_speed > 0:
-            vel = vel + model_errors.drift_velocity(cfg, self.drift_angle, np.asarray(times))[:, None, :]
         script = self.ball_script
         ball_v = [script(t) for t in times] if script is not None else None
         self.world.run(vel, omega, ball_v)
