@@ -174,10 +174,20 @@ def mean_ci95(x):
 
 
 def aggregate(rows) -> list:
-    """One summary dict per method: ``<metric>_mean``, ``<metric>_ci95``, success rate."""
+    """One summary dict per method: ``<metric>_mean``, ``<metric>_ci95``, success rate.
+
+    With an ``nsb`` method: the paired differences to it on the same seeds (``<metric>_vs_nsb``
+    for the return, time to success and every final task error). With an ``nsb_ideal`` method
+    too (NSB on the ideal variant, :func:`evaluate`'s ``ideal``): ``gap_recovered``, the share of
+    the NSB return gap (ideal minus disturbed) that the method's paired return difference
+    recovers, with the same relative interval."""
     methods = list(dict.fromkeys(r["method"] for r in rows))
     keys = [k for k in rows[0] if k not in ("method", "seed", "success")]
     ref = {r["seed"]: r for r in rows if r["method"] == "nsb"}
+    ideal = {r["seed"]: r for r in rows if r["method"] == "nsb_ideal"}
+    gap = float("nan")
+    if ref and ideal:
+        gap = float(np.mean([ideal[s]["return"] - ref[s]["return"] for s in ideal if s in ref]))
     out = []
     for m in methods:
         rs = [r for r in rows if r["method"] == m]
@@ -189,9 +199,12 @@ def aggregate(rows) -> list:
                 d["n_success"] = cnt
         if ref:
             # paired differences against NSB on the same seeds (return: higher is better)
-            for k in ("return", "time_to_success"):
+            for k in ["return", "time_to_success"] + [k for k in keys if k.startswith("final_")]:
                 diff = [r[k] - ref[r["seed"]][k] for r in rs if r["seed"] in ref]
                 d[f"{k}_vs_nsb_mean"], d[f"{k}_vs_nsb_ci95"], _ = mean_ci95(diff)
+            if np.isfinite(gap) and gap != 0:
+                d["gap_recovered_mean"] = d["return_vs_nsb_mean"] / gap
+                d["gap_recovered_ci95"] = d["return_vs_nsb_ci95"] / abs(gap)
         out.append(d)
     return out
 
@@ -204,12 +217,25 @@ def _fmt(mean, half, digits=3):
     return f"{mean:.{digits}g} ± {half:.2g}"
 
 
-def markdown_table(summary, title="") -> str:
-    """The summary as a markdown table (mean ± 95 % half-width)."""
-    err_keys = [k[:-5] for k in summary[0] if k.startswith("final_") and k.endswith("_mean")]
+def markdown_table(summary, title="", primary=None) -> str:
+    """The summary as a markdown table (mean ± 95 % half-width); with NSB among the methods,
+    the paired differences to it (return, the ``primary`` task error: default the first task that
+    is not obstacle avoidance, time to success) and, with ``nsb_ideal``, the gap recovered."""
+    err_keys = [k[:-5] for k in summary[0] if k.startswith("final_") and k.endswith("_mean")
+                and not k.endswith("_vs_nsb_mean")]
     paired = "return_vs_nsb_mean" in summary[0]
+    if primary is None:
+        primary = next((k for k in err_keys if k != "final_obstacle"), err_keys[0] if err_keys else None)
+    elif not primary.startswith("final_"):
+        primary = "final_" + primary
+    if paired and primary is not None and f"{primary}_vs_nsb_mean" not in summary[0]:
+        raise ValueError(f"primary: unknown task {primary[6:]!r}; expected one of "
+                         f"{[k[6:] for k in err_keys]}")
+    gap = "gap_recovered_mean" in summary[0]
     head = (["method", "return"] + (["Δ return vs nsb"] if paired else [])
+            + (["gap recovered"] if gap else [])
             + [k.replace("final_", "") for k in err_keys]
+            + ([f"Δ {primary[6:]} vs nsb"] if paired and primary else [])
             + ["collisions", "min sep (m)", "time to success (s)"]
             + (["Δ time vs nsb (s)"] if paired else []) + ["success"])
     lines = ([f"### {title}", ""] if title else []) + ["| " + " | ".join(head) + " |",
@@ -218,7 +244,13 @@ def markdown_table(summary, title="") -> str:
         cells = [d["method"], _fmt(d["return_mean"], d["return_ci95"], 4)]
         if paired:
             cells.append(_fmt(d["return_vs_nsb_mean"], d["return_vs_nsb_ci95"]))
+        if gap:
+            g, h = d["gap_recovered_mean"], d["gap_recovered_ci95"]
+            cells.append("n/a" if not np.isfinite(g) else f"{g:.0%} ± {h:.0%}" if np.isfinite(h)
+                         else f"{g:.0%}")
         cells += [_fmt(d[f"{k}_mean"], d[f"{k}_ci95"]) for k in err_keys]
+        if paired and primary:
+            cells.append(_fmt(d[f"{primary}_vs_nsb_mean"], d[f"{primary}_vs_nsb_ci95"]))
         cells += [_fmt(d["collisions_mean"], d["collisions_ci95"]),
                   _fmt(d["min_separation_mean"], d["min_separation_ci95"]),
                   _fmt(d["time_to_success_mean"], d["time_to_success_ci95"])]
@@ -280,63 +312,132 @@ def _video(path, left, right, fps=5):
 
 
 # ---------------------------------------------------------------------- driver
-def evaluate(env_id, models=(), episodes=5, out="eval_out", seed=100_000, methods=None,
-             env_kwargs=None, video=True, progress=True, final_window=5.0, hold=1.0) -> dict:
-    """Evaluate the experts, the zero residual and every model on the same seeds; write the files.
+def parse_seeds(text: str) -> list:
+    """``"A-B"`` (inclusive) or ``"A"`` -> the list of seeds; a clear error otherwise."""
+    parts = str(text).split("-")
+    try:
+        lo, hi = (int(parts[0]), int(parts[-1])) if len(parts) in (1, 2) else (None, None)
+    except ValueError:
+        lo = hi = None
+    if lo is None or hi < lo or lo < 0:
+        raise ValueError(f"seeds: expected 'A-B' with 0 <= A <= B (or one seed 'A'), got {text!r}")
+    return list(range(lo, hi + 1))
+
+
+def _episodes(label, spec, seeds, policy, batched, method=None):
+    """Episodes of one job on ``seeds``: batched (:func:`~.batch_eval.run_batch`, at most 64
+    seeds per batch) or one env per seed (:func:`run_episode`)."""
+    method = method or label
+    from .batch_eval import run_batch
+
+    eps = []
+    if not batched:
+        eps = [run_episode(method, spec, s, policy=policy) for s in seeds]
+        seeds = []
+    for i in range(0, len(seeds), 64):
+        chunk = seeds[i:i + 64]
+        runs = []
+        # consecutive runs of seeds (run_batch seeds env b with first + b)
+        for s in chunk:
+            if runs and s == runs[-1][-1] + 1:
+                runs[-1].append(s)
+            else:
+                runs.append([s])
+        for r in runs:
+            eps += run_batch(method, spec, r, policy=policy)
+    for e in eps:
+        e.method = label
+    return eps
+
+
+def evaluate(env_id=None, models=(), episodes=5, out="eval_out", seed=100_000, methods=None,
+             env_kwargs=None, video=True, progress=True, final_window=5.0, hold=1.0, seeds=None,
+             ideal=None, rules=(), primary=None, batched=True, residual=None) -> dict:
+    """Evaluate the experts, the zero residual, scripted rules and every model on the same
+    seeds; write the files.
 
     Args:
-        env_id: the registered id (must match the models' runs).
-        models: paths of ``model.zip`` files from ``ppo_residual.py`` runs.
-        episodes: seeds ``seed .. seed + episodes - 1``.
+        env_id: the registered id (default: the first model's; must match the models' runs).
+        models: paths of ``model.zip`` files from ``ppo_residual.py`` / ``sac_residual.py`` runs.
+        episodes: seeds ``seed .. seed + episodes - 1`` (unless ``seeds`` is given).
+        seeds: the seeds (a list, or ``"A-B"``), instead of ``seed`` and ``episodes``.
         methods: subset of the expert names and ``zero_residual`` (default: all).
         env_kwargs: mission kwargs (default: the first model's; e.g. ``{"variant": "hard"}``).
+        ideal: a variant name: adds ``nsb_ideal``, NSB on that variant (the rest of
+            ``env_kwargs`` kept), and the share of the NSB gap each method recovers.
+        rules: scripted residual rules (:data:`~.rules.RULES` names) to add, each null-projected
+            and unprojected.
+        primary: the task error whose paired difference the table shows (default: the first
+            task that is not obstacle avoidance).
+        batched: run each method's seeds in one batched env (same numbers, much faster).
+        residual: the residual wrapper kwargs of ``zero_residual`` and the rules (default: the
+            first residual model's).
     """
-    if episodes < 1:
-        raise ValueError(f"episodes: expected >= 1, got {episodes}")
+    if isinstance(seeds, str):
+        seeds = parse_seeds(seeds)
+    if seeds is None:
+        if episodes < 1:
+            raise ValueError(f"episodes: expected >= 1, got {episodes}")
+        seeds = [seed + i for i in range(episodes)]
+    seeds = [int(s) for s in seeds]
+    if not seeds:
+        raise ValueError("seeds: expected at least one seed")
+    episodes = len(seeds)
     policies = [_ModelPolicy(m) for m in models]
+    if env_id is None:
+        if not policies:
+            raise ValueError("env: give --env, or a --model whose config.json names it")
+        env_id = policies[0].spec["env"]
     for p in policies:
         if p.spec["env"] != env_id:
             raise ValueError(f"--model was trained on {p.spec['env']}, not {env_id}")
     if env_kwargs is None:
         env_kwargs = dict(policies[0].spec["env_kwargs"]) if policies else {}
-    residual = next((p.spec["residual"] for p in policies if p.spec.get("residual")), None)
+    if residual is None:
+        residual = next((p.spec["residual"] for p in policies if p.spec.get("residual")), None)
     spec = {"env": env_id, "env_kwargs": env_kwargs, "residual": residual}
     base = list(methods) if methods else list(EXPERTS) + ["zero_residual"]
     for m in base:
         if m not in EXPERTS + ("zero_residual",):
             raise ValueError(f"methods: unknown {m!r}; expected {EXPERTS + ('zero_residual',)}")
+    from .rules import make_rule
+
+    rule_pols = [make_rule(r, env_id, env_kwargs, project, residual)
+                 for r in rules for project in ("null", "none")]
     labels, seen = [], {}
     for p in policies:
         seen[p.label] = seen.get(p.label, 0) + 1
         labels.append(p.label if seen[p.label] == 1 else f"{p.label}_{seen[p.label]}")
-    jobs = [(m, None) for m in base] + list(zip(labels, policies))
-    seeds = [seed + i for i in range(episodes)]
+    jobs = [(m, None, spec, m) for m in base]
+    if ideal is not None:
+        jobs.append(("nsb_ideal", None, dict(spec, env_kwargs=dict(env_kwargs, variant=ideal)), "nsb"))
+    jobs += [(r.label, r, spec, r.label) for r in rule_pols]
+    jobs += [(lab, p, spec, lab) for lab, p in zip(labels, policies)]
     os.makedirs(out, exist_ok=True)
     bar = None
     if progress:
         try:
             from tqdm import tqdm
 
-            bar = tqdm(total=len(jobs) * len(seeds), desc="evaluate", unit="ep")
+            bar = tqdm(total=len(jobs), desc="evaluate", unit="method")
         except ImportError:
             bar = None
     eps, rows, film = [], [], {}
-    for label, pol in jobs:
-        for s in seeds:
-            want_video = video and s == seeds[0] and (label == "nsb" or (pol is not None and
-                                                                      label == labels[0]))
-            ep = run_episode(label, spec, s, policy=pol, render=want_video)
-            if want_video:
-                film[label] = ep
-            eps.append(ep)
-            rows.append(ep.metrics(final_window, hold))
-            if bar is not None:
-                bar.update(1)
+    for label, pol, sp, method in jobs:
+        got = _episodes(label, sp, seeds, pol, batched, method)
+        eps += got
+        rows += [e.metrics(final_window, hold) for e in got]
+        if video and (label == "nsb" or (pol is not None and labels and label == labels[0])):
+            film[label] = run_episode(method, sp, seeds[0], policy=pol, render=True)
+        if bar is not None:
+            bar.update(1)
     if bar is not None:
         bar.close()
     summary = aggregate(rows)
     title = f"{env_id} {json.dumps(env_kwargs)}: {episodes} episodes, seeds {seeds[0]}..{seeds[-1]}"
-    table = markdown_table(summary, title)
+    if ideal is not None:
+        title += f" (ideal: variant {ideal!r})"
+    table = markdown_table(summary, title, primary)
     with open(os.path.join(out, "results.md"), "w") as f:
         f.write(table)
     _write_csv(os.path.join(out, "results.csv"), summary)
@@ -357,11 +458,25 @@ def build_parser(prog="evaluate.py") -> argparse.ArgumentParser:
     """Command-line options of the evaluator."""
     ap = argparse.ArgumentParser(prog=prog, description="Evaluate NSB, baselines and PPO runs on the same seeds",
                                  formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    ap.add_argument("--env", required=True, help="registered nsb_gym id")
+    ap.add_argument("--env", default=None,
+                    help="registered nsb_gym id (default: the first model's config.json)")
     ap.add_argument("--model", action="append", default=[], help="DIR/model.zip (repeatable)")
     ap.add_argument("--episodes", type=int, default=5)
     ap.add_argument("--out", default="eval_out")
     ap.add_argument("--seed", type=int, default=100_000, help="first evaluation seed")
+    ap.add_argument("--seeds", default=None,
+                    help="seed range A-B (inclusive), instead of --seed and --episodes")
+    ap.add_argument("--ideal", default=None,
+                    help="ideal variant: adds NSB on it and the share of the NSB gap recovered")
+    ap.add_argument("--rules", default="",
+                    help="comma-separated scripted residual rules to add (counter_current)")
+    ap.add_argument("--primary", default=None,
+                    help="task error shown as a paired difference (default: first non-obstacle)")
+    ap.add_argument("--residual", default=None,
+                    help="JSON residual kwargs for zero_residual and the rules (default: the "
+                         "first residual model's)")
+    ap.add_argument("--batched", action=argparse.BooleanOptionalAction, default=True,
+                    help="run each method's seeds in one batched env")
     ap.add_argument("--methods", default=None,
                     help="comma-separated subset of nsb,layered,motor_schema,zero_residual")
     ap.add_argument("--variant", default=None, help="mission variant (default: the first model's)")
@@ -379,8 +494,14 @@ def main(argv=None, prog="evaluate.py") -> int:
     if args.variant is not None:
         kw = dict(kw or {}, variant=args.variant)
     methods = args.methods.split(",") if args.methods else None
-    res = evaluate(args.env, args.model, args.episodes, args.out, args.seed, methods, kw,
-                   video=args.video, progress=args.progress)
+    try:
+        res = evaluate(args.env, args.model, args.episodes, args.out, args.seed, methods, kw,
+                       video=args.video, progress=args.progress, seeds=args.seeds,
+                       ideal=args.ideal, rules=[r for r in args.rules.split(",") if r],
+                       primary=args.primary, batched=args.batched,
+                       residual=json.loads(args.residual) if args.residual else None)
+    except (ValueError, FileNotFoundError) as e:
+        raise SystemExit(f"{prog}: error: {e}")
     print(res["table"])
     print(json.dumps({"out": res["out"], "files": res["files"]}, indent=2))
     return 0
