@@ -127,3 +127,37 @@ def test_scripted_residual_rules_table():
     assert ret["gain 1 (null)"] != ret["nsb"]
     # ... and the NSB row's paired difference to itself is zero
     assert rows[1].split("|")[3].strip().startswith("+0 ")
+
+
+def test_sac_config_file_and_learning_curve(tmp_path):
+    """SAC through the same trainer, options from a --config file (the command line wins), the
+    learning curve with the NSB references, and the SAC model evaluated like a PPO one."""
+    from nsb_gym.training.evaluate import evaluate
+    from nsb_gym.training.ppo import main
+
+    conf = tmp_path / "c.json"
+    conf.write_text(json.dumps({"algo": "sac", "env": "nsb_gym/RigidFormation-v0",
+                                "env_kwargs": {"variant": "drift", "drive": "holonomic",
+                                               "obs_history": 1, "duration": 2.0},
+                                "multiagent": True, "levels": 1, "n_envs": 2,
+                                "timesteps": 10_000, "learning_starts": 100, "gradient_steps": 1,
+                                "sac_batch_size": 64, "ideal": "open"}))
+    out = tmp_path / "sac"
+    assert main(["--config", str(conf), "--timesteps", "400", "--eval-freq", "0",
+                 "--checkpoint-freq", "0", "--no-progress", "--out", str(out)]) == 0
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["algo"] == "sac" and cfg["label"] == "sac_residual_null_ma"
+    assert cfg["ppo"]["timesteps"] == 400 and cfg["residual"]["levels"] == 1
+    assert cfg["ppo"]["gradient_steps"] == 1 and cfg["ideal"] == "open"
+    summary = json.loads((out / "summary.json").read_text())
+    assert set(summary["curve"]["reference"]) == {"nsb", "nsb_open"}
+    assert (out / "curve.png").stat().st_size > 0
+    lines = (out / "curve.csv").read_text().splitlines()
+    assert lines[0] == "agent_steps,q25,median,q75,episodes" and len(lines) > 3
+    res = evaluate(None, [str(out / "model.zip")], seeds="5-6", out=str(tmp_path / "ev"),
+                   methods=["nsb"], video=False, progress=False)
+    assert [d["method"] for d in res["summary"]] == ["nsb", "sac_residual_null_ma"]
+    with pytest.raises(ValueError, match="unknown options"):
+        bad = tmp_path / "bad.json"
+        bad.write_text(json.dumps({"algo": "sac", "learning_rat": 1e-3}))
+        main(["--config", str(bad), "--out", str(tmp_path / "b")])

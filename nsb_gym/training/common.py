@@ -109,5 +109,6 @@ def label_of(spec: dict) -> str:
     """Method label of a trained run: ``ppo_residual_null``, ``ppo_residual_none``, ``ppo_scratch``
     (``_ma`` suffix for shared multi-agent policies)."""
     r = spec.get("residual")
-    base = "ppo_scratch" if r is None else f"ppo_residual_{r.get('project', 'null')}"
+    algo = spec.get("algo", "ppo")
+    base = f"{algo}_scratch" if r is None else f"{algo}_residual_{r.get('project', 'null')}"
     return base + ("_ma" if spec.get("multiagent") else "")

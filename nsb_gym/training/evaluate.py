@@ -80,13 +80,14 @@ class _ModelPolicy:
     """A saved PPO run: model, its run spec and (optionally) its normalization statistics."""
 
     def __init__(self, model_path):
-        from stable_baselines3 import PPO
+        from stable_baselines3 import PPO, SAC
 
         from .common import label_of, load_spec
 
         self.spec = load_spec(model_path)
         self.label = label_of(self.spec)
-        self.model = PPO.load(model_path, device="cpu")
+        algo = SAC if self.spec.get("algo") == "sac" else PPO
+        self.model = algo.load(model_path, device="cpu")
         self.obs_rms = None
         vn = os.path.join(os.path.dirname(os.path.abspath(model_path)), "vecnormalize.pkl")
         if os.path.exists(vn):

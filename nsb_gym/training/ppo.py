@@ -1,13 +1,21 @@
-"""PPO (Stable-Baselines3) on any nsb_gym id, learning a residual on top of NSB or from scratch.
+"""PPO or SAC (Stable-Baselines3) on any nsb_gym id, learning a residual on top of NSB or from
+scratch.
 
-``python train/ppo_residual.py --env nsb_gym/RigidFormation-v0`` (or ``nsb-gym train ...``) trains
-with the defaults below on 2 CPU cores and writes a run folder::
+``python train/ppo_residual.py --env nsb_gym/RigidFormation-v0`` (or ``nsb-gym train ...``;
+``train/sac_residual.py`` is the same with ``--algo sac``) trains with the defaults below on 2 CPU
+cores and writes a run folder::
 
-    DIR/config.json       run spec (env, kwargs, residual, PPO settings, versions) for evaluate.py
+    DIR/config.json       run spec (env, kwargs, residual, algorithm settings, versions) for evaluate.py
     DIR/model.zip         final policy            DIR/vecnormalize.pkl   normalization statistics
     DIR/monitor.csv       training episodes       DIR/eval/              evaluations.npz, best_model.zip
                                                   (with its config.json and vecnormalize.pkl)
     DIR/checkpoints/      periodic checkpoints    DIR/tb/                TensorBoard logs
+    DIR/curve.png         learning curve (training episodes' return against agent steps) with the
+                          NSB expert's return on seeds of the same distribution (and, with
+                          ``--ideal``, NSB on the ideal variant); DIR/curve.csv its numbers
+
+``--config FILE`` reads a JSON dict of options (``train/configs/*.json``: the settings the README's
+results were trained with); options given on the command line win.
 
 The residual policy starts from the expert: SB3 initialises the action head with gain 0.01 (mean
 residual ~ 0), and ``--log-std-init`` (default -1.0 for residuals) keeps the initial exploration
@@ -22,11 +30,14 @@ import os
 import platform
 import time
 
-__all__ = ["build_parser", "train", "main"]
+__all__ = ["build_parser", "parse_args", "train", "main", "DEFAULTS", "SAC_DEFAULTS"]
 
 DEFAULTS = dict(timesteps=200_000, n_envs=4, seed=0, residual_scale=0.3, project="null",
                 n_steps=256, batch_size=256, n_epochs=5, learning_rate=3e-4, gamma=0.99,
                 gae_lambda=0.95, ent_coef=0.0, clip_range=0.2, net_arch="64,64")
+#: SAC's own defaults (``--algo sac``): replay buffer, start, updates per vector step, tau
+SAC_DEFAULTS = dict(buffer_size=1_000_000, learning_starts=10_000, train_freq=1,
+                    gradient_steps=8, tau=0.005, sac_batch_size=512)
 
 
 def build_parser(prog="ppo_residual.py") -> argparse.ArgumentParser:
@@ -34,7 +45,14 @@ def build_parser(prog="ppo_residual.py") -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     d = DEFAULTS
+    ap.add_argument("--config", default=None,
+                    help="JSON file of options (keys: option names with _), e.g. train/configs/*.json; "
+                         "command-line options win")
+    ap.add_argument("--algo", choices=["ppo", "sac"], default="ppo",
+                    help="PPO (on-policy, large batches) or SAC (off-policy)")
     ap.add_argument("--env", default="nsb_gym/RigidFormation-v0", help="registered nsb_gym id")
+    ap.add_argument("--ideal", default=None,
+                    help="ideal variant: its NSB return is drawn on the learning curve")
     ap.add_argument("--variant", default=None, help="mission variant, e.g. hard (default: the mission's)")
     ap.add_argument("--env-kwargs", default="{}", help="JSON dict of extra mission kwargs")
     ap.add_argument("--timesteps", type=int, default=d["timesteps"])
@@ -79,7 +97,41 @@ def build_parser(prog="ppo_residual.py") -> argparse.ArgumentParser:
     ap.add_argument("--tensorboard", action=argparse.BooleanOptionalAction, default=True)
     ap.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True)
     ap.add_argument("--torch-threads", type=int, default=1)
+    ap.add_argument("--curve", action=argparse.BooleanOptionalAction, default=True,
+                    help="write curve.png / curve.csv (learning curve with the NSB reference)")
+    sac = ap.add_argument_group("SAC (--algo sac)")
+    sd = SAC_DEFAULTS
+    sac.add_argument("--buffer-size", type=int, default=sd["buffer_size"])
+    sac.add_argument("--learning-starts", type=int, default=sd["learning_starts"],
+                     help="transitions collected before the first update")
+    sac.add_argument("--train-freq", type=int, default=sd["train_freq"], help="vector steps between updates")
+    sac.add_argument("--gradient-steps", type=int, default=sd["gradient_steps"],
+                     help="gradient steps per update")
+    sac.add_argument("--tau", type=float, default=sd["tau"])
+    sac.add_argument("--sac-batch-size", type=int, default=sd["sac_batch_size"])
     return ap
+
+
+def parse_args(argv=None, prog="ppo_residual.py", defaults=None):
+    """Parse ``argv``; ``--config FILE`` (JSON) replaces the defaults, the command line wins."""
+    ap = build_parser(prog)
+    if defaults:
+        ap.set_defaults(**defaults)
+    pre, _ = ap.parse_known_args(argv)
+    if pre.config:
+        with open(pre.config) as f:
+            conf = json.load(f)
+        if not isinstance(conf, dict):
+            raise ValueError(f"--config {pre.config}: expected a JSON object of options")
+        known = {a.dest for a in ap._actions}
+        bad = sorted(set(conf) - known)
+        if bad:
+            raise ValueError(f"--config {pre.config}: unknown options {bad}")
+        for k in ("env_kwargs",):
+            if isinstance(conf.get(k), dict):
+                conf[k] = json.dumps(conf[k])
+        ap.set_defaults(**conf)
+    return ap.parse_args(argv)
 
 
 def _spec(args) -> dict:
@@ -93,7 +145,7 @@ def _spec(args) -> dict:
         residual = dict(scale=args.residual_scale, project=args.project, levels=args.levels,
                         saturation=args.saturation, expert_in_obs=not args.no_expert_obs)
     return {"env": args.env, "env_kwargs": env_kwargs, "residual": residual,
-            "multiagent": bool(args.multiagent)}
+            "multiagent": bool(args.multiagent), "algo": args.algo}
 
 
 def _default_out(spec, seed):
@@ -131,13 +183,25 @@ def train(args) -> dict:
     log_std = args.log_std_init if args.log_std_init is not None else (-1.0 if spec["residual"] else 0.0)
     arch = [int(x) for x in args.net_arch.split(",") if x]
     n_entries = venv.num_envs
-    batch = min(args.batch_size, args.n_steps * n_entries)
-    model = PPO("MlpPolicy", venv, n_steps=args.n_steps, batch_size=batch, n_epochs=args.n_epochs,
-                learning_rate=args.learning_rate, gamma=args.gamma, gae_lambda=args.gae_lambda,
-                ent_coef=args.ent_coef, clip_range=args.clip_range, seed=args.seed, device="cpu",
-                use_sde=args.sde, sde_sample_freq=args.sde_sample_freq, target_kl=args.target_kl,
-                policy_kwargs=dict(net_arch=arch, log_std_init=log_std),
-                tensorboard_log=os.path.join(out, "tb") if args.tensorboard else None, verbose=0)
+    tb = os.path.join(out, "tb") if args.tensorboard else None
+    if args.algo == "sac":
+        from stable_baselines3 import SAC
+
+        batch = args.sac_batch_size
+        model = SAC("MlpPolicy", venv, learning_rate=args.learning_rate, buffer_size=args.buffer_size,
+                    learning_starts=args.learning_starts, batch_size=batch, tau=args.tau,
+                    gamma=args.gamma, train_freq=args.train_freq, gradient_steps=args.gradient_steps,
+                    use_sde=args.sde, sde_sample_freq=args.sde_sample_freq, seed=args.seed,
+                    device="cpu", policy_kwargs=dict(net_arch=arch, log_std_init=log_std),
+                    tensorboard_log=tb, verbose=0)
+    else:
+        batch = min(args.batch_size, args.n_steps * n_entries)
+        model = PPO("MlpPolicy", venv, n_steps=args.n_steps, batch_size=batch, n_epochs=args.n_epochs,
+                    learning_rate=args.learning_rate, gamma=args.gamma, gae_lambda=args.gae_lambda,
+                    ent_coef=args.ent_coef, clip_range=args.clip_range, seed=args.seed, device="cpu",
+                    use_sde=args.sde, sde_sample_freq=args.sde_sample_freq, target_kl=args.target_kl,
+                    policy_kwargs=dict(net_arch=arch, log_std_init=log_std),
+                    tensorboard_log=tb, verbose=0)
     callbacks = []
     eval_seed = args.seed + 10_000
     reference = None
@@ -174,10 +238,12 @@ def train(args) -> dict:
     if args.checkpoint_freq > 0:
         callbacks.append(CheckpointCallback(max(1, args.checkpoint_freq // n_entries),
                                             os.path.join(out, "checkpoints"), name_prefix="model"))
-    config = dict(spec, ppo={k: getattr(args, k) for k in (
-        "timesteps", "n_envs", "vec", "seed", "vecnormalize", "n_steps", "n_epochs",
-        "learning_rate", "gamma", "gae_lambda", "ent_coef", "clip_range", "net_arch", "sde",
-        "sde_sample_freq", "target_kl")},
+    algo_keys = (("timesteps", "n_envs", "vec", "seed", "vecnormalize", "learning_rate", "gamma",
+                  "net_arch", "sde", "sde_sample_freq")
+                 + (("buffer_size", "learning_starts", "train_freq", "gradient_steps", "tau")
+                    if args.algo == "sac" else
+                    ("n_steps", "n_epochs", "gae_lambda", "ent_coef", "clip_range", "target_kl")))
+    config = dict(spec, ppo={k: getattr(args, k) for k in algo_keys}, ideal=args.ideal,
         batch_size=batch, log_std_init=log_std, label=label_of(spec),
         versions={"python": platform.python_version(), "torch": torch.__version__,
                   "stable_baselines3": sb3.__version__, "numpy": np.__version__})
@@ -187,7 +253,7 @@ def train(args) -> dict:
             json.dump(config, f, indent=2)
     t0 = time.perf_counter()
     model.learn(args.timesteps, callback=CallbackList(callbacks), progress_bar=args.progress,
-                tb_log_name="ppo")
+                tb_log_name=args.algo)
     wall = time.perf_counter() - t0
     model.save(os.path.join(out, "model.zip"))
     if args.vecnormalize:
@@ -197,14 +263,19 @@ def train(args) -> dict:
     summary = {"out": out, "label": config["label"], "timesteps": int(model.num_timesteps),
                "wall_s": round(wall, 1), "steps_per_s": round(model.num_timesteps / wall, 1),
                "eval_seed": eval_seed, "reference": reference}
+    if args.curve:
+        from .curves import learning_curve
+
+        summary["curve"] = learning_curve(out, spec, ideal=args.ideal, n_robots=n_entries // args.n_envs,
+                                          progress=args.progress)
     with open(os.path.join(out, "summary.json"), "w") as f:
         json.dump(summary, f, indent=2)
     return summary
 
 
-def main(argv=None, prog="ppo_residual.py") -> int:
+def main(argv=None, prog="ppo_residual.py", defaults=None) -> int:
     """Entry point of ``train/ppo_residual.py`` and ``nsb-gym train``."""
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-    args = build_parser(prog).parse_args(argv)
+    args = parse_args(argv, prog, defaults)
     print(json.dumps(train(args), indent=2))
     return 0
