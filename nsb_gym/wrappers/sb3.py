@@ -164,7 +164,8 @@ class BatchedVecEnv(VecEnv):
       action is ignored, it gets the team reward, and ``info["alive"]`` is False; all entries of an
       env end together.
 
-    Every entry gets its env's team reward. Episodes end by truncation at ``duration`` (or a
+    Every entry gets its env's team reward, or with the mission's ``agent_reward=True`` (shared
+    form) its robot's own reward (``info["agent_rewards"]`` of the native env). Episodes end by truncation at ``duration`` (or a
     mission's termination); the env is reset in the same step (SB3 semantics) and the entry's
     info holds ``terminal_observation`` and ``TimeLimit.truncated``. ``seed(s)`` seeds env b with
     ``s + b`` at the next reset, as the native env does.
@@ -318,7 +319,14 @@ class BatchedVecEnv(VecEnv):
                 now = self._infos(info)
                 for k in np.flatnonzero(~dones):
                     infos[k] = now[k]
-        return (self._entries(obs), self._per_entry(rew).astype(np.float32),
+        rewards = self._per_entry(rew)
+        if self.policy == "shared" and "agent_rewards" in info:
+            # agent_reward: each robot's own reward (the final step's for envs that ended)
+            per = info["agent_rewards"]
+            if done.any():
+                per = np.where(done[:, None], info["final_info"]["agent_rewards"], per)
+            rewards = per.reshape(-1)
+        return (self._entries(obs), rewards.astype(np.float32),
                 self._per_entry(done), infos)
 
     def close(self):

@@ -183,9 +183,27 @@ class BatchScenario(ABC):
             r -= self.reward_weights.get(name, 0.0) * e / self.error_scales.get(name, 1.0)
         return r - self.cfg.contact_penalty * m.new_contacts
 
-    def agent_rewards(self, m):
-        """Optional per-agent rewards (B, n); default None (the team reward for every agent)."""
+    def agent_errors(self, snap):
+        """Mission hook: each agent's own share of the per-agent tasks, a dict task -> (B, n) on
+        the scale of the team error (e.g. ``sqrt(n) |e_f,i|`` for a formation whose team error
+        is the norm over all robots); default None (no per-agent task)."""
         return None
+
+    def agent_rewards(self, m, snap=None):
+        """Per-agent rewards (B, n) with ``agent_reward`` (issue 14), else None (every agent gets
+        the team reward). Agent i's reward is the team reward with each per-agent task's team
+        error replaced by the agent's own (:meth:`agent_errors`): the shared tasks (barycenter,
+        obstacle), the contact penalty and any mission bonus stay team terms."""
+        if not getattr(self.cfg, "agent_reward", False) or snap is None:
+            return None
+        own = self.agent_errors(snap)
+        team = np.asarray(self.reward(m), dtype=np.float64)
+        n = snap.positions.shape[1]
+        r = np.repeat(team[:, None], n, axis=1)
+        for name, e in (own or {}).items():
+            w = self.reward_weights.get(name, 0.0) / self.error_scales.get(name, 1.0)
+            r += w * (np.asarray(m.errors[name])[:, None] - e)
+        return r
 
     @abstractmethod
     def success(self, m) -> np.ndarray:

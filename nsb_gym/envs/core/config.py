@@ -79,6 +79,7 @@ class GroundConfig:
     n_neighbours: int = 3  # neighbours listed in each observation
     n_obstacles: int = 2  # obstacles listed in each observation
     contact_penalty: float = 1.0  # reward per new contact
+    agent_reward: bool = False  # per-agent rewards: the agent's own task errors plus the team terms
     remove_failed: bool = False  # PettingZoo removal semantics for lost robots
     # obstacle supervisor (thesis 4.1.7; see nsb_gym.envs.core.supervisor): the defaults are the
     # literal rule, one closest obstacle per robot, active only inside the safe distance
@@ -108,6 +109,7 @@ class GroundConfig:
         command_delay=integer(0), expert_in_obs=boolean(), obs_history=integer(0),
         n_neighbours=integer(0),
         n_obstacles=integer(0), contact_penalty=real(0.0), remove_failed=boolean(),
+        agent_reward=boolean(),
         obstacle_levels=integer(1), braking=boolean(), activation_range=optional(positive()),
         obstacle_activation_range=optional(positive()), ball_feedforward=boolean(),
         drift_speed=real(0.0), drift_period=optional(positive()),

@@ -4,7 +4,9 @@
   scaled by ``max_speed`` (0.40 m/s); the norm is saturated at ``max_speed``. Agents missing from
   the action dict get a zero reference; unknown agents, wrong shapes or NaN raise ``ValueError``.
 * Observation per agent: see :mod:`nsb_gym.envs.core.observe` (float32, fixed size).
-* Reward: the mission's shared team reward, the same for every agent.
+* Reward: the mission's shared team reward, the same for every agent; with the mission's
+  ``agent_reward=True``, each agent's own (the agent's formation share in place of the team's
+  formation error, the rest team terms).
 * ``state()``: every agent's observation, concatenated in agent order.
 * Lost robots (escort): by default an agent keeps its slot (``alive`` flag 0 in its observation,
   its actions ignored), so the agent set is fixed; ``remove_failed=True`` terminates the agent at
@@ -143,6 +145,7 @@ class NSBParallelEnv(MissionEnvCore, ParallelEnv):
         metrics = self.sim.step(a)
         self._record_step(a)
         reward = self.scenario.reward(metrics)
+        per = self.scenario.agent_rewards(metrics, self.sim.snap, reward)  # live robots' own
         self._obs = self._obs_matrix()
         truncated = bool(self.sim.truncated)
         info = self._info()
@@ -166,6 +169,12 @@ class NSBParallelEnv(MissionEnvCore, ParallelEnv):
             terms = dict.fromkeys(report, False)
         obs = self._obs_dict(report)
         rewards = dict.fromkeys(report, reward)
+        if per is not None:
+            row = np.cumsum(self.sim.alive) - 1  # robot index -> its row among the live ones
+            for ag in report:
+                i = index[ag]
+                if self.sim.alive[i]:
+                    rewards[ag] = float(per[row[i]])
         truncs = dict.fromkeys(report, truncated)
         # one independent info dict per agent (copies of the two possible ones)
         by_alive = (dict(info, alive=False), dict(info, alive=True))

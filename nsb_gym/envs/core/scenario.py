@@ -141,6 +141,24 @@ class Scenario(ABC):
     reward_weights: dict = {}
     error_scales: dict = {}
 
+    def agent_errors(self, snap):
+        """Mission hook: each live agent's own share of the per-agent tasks, a dict task ->
+        (n_alive,) on the scale of the team error; default None (no per-agent task)."""
+        return None
+
+    def agent_rewards(self, m: StepMetrics, snap, team: float):
+        """Per-agent rewards (n_alive,) with ``agent_reward``, else None: the ``team`` reward
+        with each per-agent task's team error replaced by the agent's own (the batched
+        :meth:`~nsb_gym.envs.core.batch_scenario.BatchScenario.agent_rewards` rule)."""
+        if not getattr(self.cfg, "agent_reward", False):
+            return None
+        n = snap.positions.shape[0]
+        r = np.full(n, float(team))
+        for name, e in (self.agent_errors(snap) or {}).items():
+            w = self.reward_weights.get(name, 0.0) / self.error_scales.get(name, 1.0)
+            r += w * (m.errors[name] - np.asarray(e))
+        return r
+
     @abstractmethod
     def success(self, m: StepMetrics) -> bool:
         """Mission hook (see the module docstring)."""

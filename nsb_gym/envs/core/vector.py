@@ -189,7 +189,10 @@ class NSBVectorEnv(ReplayCopy, VectorEnv):
         self._autoreset = term | trunc
         if self.render_mode == "human":
             self.render()
-        return self._obs(), rew, term, trunc, self._info()
+        info = self._info()
+        if "agent_rewards" in info:
+            info["agent_rewards"][reset] = 0.0
+        return self._obs(), rew, term, trunc, info
 
     def _step_same(self, a):
         m = self.sim.step(self._slot_actions(a))
@@ -244,6 +247,9 @@ class NSBVectorEnv(ReplayCopy, VectorEnv):
         }
         info.update(self.sim.embodiment.info())
         info.update(self.scenario.info(self.sim))
+        per = self.scenario.agent_rewards(m, self.sim.snap)
+        if per is not None:  # agent_reward: (B, n) per-agent rewards of this step
+            info["agent_rewards"] = per[:, :self.n_robots]
         for k in list(info):
             info["_" + k] = np.ones(self.num_envs, dtype=bool)
         return info

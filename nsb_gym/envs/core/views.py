@@ -241,7 +241,7 @@ class BatchParallelEnv(_BatchViewCore, ParallelEnv):
         obs, rew, term, trunc, info = self._step_vec(a.reshape(-1))
         agents = self.agents
         self._obs = obs[0].reshape(self.n_robots, self.obs_dim)
-        per = self.scenario.agent_rewards(self.sim.metrics)
+        per = info.get("agent_rewards")
         rewards = dict.fromkeys(agents, float(rew[0])) if per is None else \
             {ag: float(per[0, i]) for i, ag in enumerate(agents)}
         infos = self._infos(_scalar_info(info))

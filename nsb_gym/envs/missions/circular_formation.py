@@ -40,7 +40,8 @@ success falls from 81 % to 44 %, ``benchmarks/model_errors.py``).
 Agent features (entries 7-11): barycenter error (2, m), own formation error (2, m), and the
 number of swaps done (1, count).
 
-Reward: ``-(|e_b| / 0.1 + 0.5 |e_f| / 0.3) + 1 per completed swap - contact_penalty * contacts``.
+Reward: ``-(|e_b| / 0.1 + 0.5 |e_f| / 0.3) + 1 per completed swap - contact_penalty * contacts``;
+with ``agent_reward=True`` agent i's own reward has ``sqrt(n) |e_f,i|`` in place of ``|e_f|``.
 Success: the three swaps done and |e_f| < 0.05 m.
 Version history: v0, initial release.
 """
@@ -180,6 +181,10 @@ class CircularFormationScenario(Scenario):
         return {"obstacle": obstacle_violation(self.obstacle, snap.positions),
                 "barycenter": norm(eb), "formation": norm(ef),
                 "swaps_left": float(self.cfg.n_swaps - self.swaps)}
+
+    def agent_errors(self, snap):
+        _, ef = self._e(snap)
+        return {"formation": np.sqrt(max(ef.shape[0], 1)) * np.linalg.norm(ef, axis=1)}
 
     def agent_features(self, snap):
         eb, ef = self._e(snap)
@@ -338,6 +343,13 @@ class CircularFormationBatch(BatchScenario):
         return {"obstacle": self.obstacle_violation(snap), "barycenter": batch_norm(eb),
                 "formation": batch_norm(ef),
                 "swaps_left": (self.cfg.n_swaps - self.swaps).astype(np.float64)}
+
+    def agent_errors(self, snap):
+        """``agent_reward``: agent i's formation share ``sqrt(n_alive) |e_f,i|`` (the team error is
+        the norm over all robots, so equal shares give the team value)."""
+        _, ef = self._e(snap)
+        k = np.sqrt(np.maximum(snap.alive.sum(axis=1, keepdims=True), 1))
+        return {"formation": k * np.linalg.norm(ef, axis=-1)}
 
     def agent_features(self, snap):
         """Barycenter error, own formation error, swaps done."""

@@ -42,7 +42,9 @@ them but pay in the noise-free variants: a few seeds stall in the symmetric loca
 Agent features (entries 7-10): barycenter error (2, m, shared) and the agent's own formation
 error, its slot offset minus its offset from the barycenter (2, m).
 
-Reward: ``-(|e_b| / 0.1 + 0.5 |e_f| / 0.3) - contact_penalty * new contacts``.
+Reward: ``-(|e_b| / 0.1 + 0.5 |e_f| / 0.3) - contact_penalty * new contacts``; with
+``agent_reward=True`` agent i's own reward (PettingZoo, and ``info["agent_rewards"]``) has
+``sqrt(n) |e_f,i|`` in place of ``|e_f|``.
 Success: |e_b| < 0.03 m and |e_f| < 0.05 m.
 Version history: v0, initial release.
 """
@@ -185,6 +187,10 @@ class RigidFormationScenario(Scenario):
         return {"obstacle": obstacle_violation(self.obstacle, snap.positions),
                 "barycenter": norm(eb), "formation": norm(ef)}
 
+    def agent_errors(self, snap):
+        _, ef = self._e(snap)
+        return {"formation": np.sqrt(max(ef.shape[0], 1)) * np.linalg.norm(ef, axis=1)}
+
     def agent_features(self, snap):
         eb, ef = self._e(snap)
         out = np.empty((ef.shape[0], 4))
@@ -293,6 +299,13 @@ class RigidFormationBatch(BatchScenario):
         eb, ef = self._e(snap)
         return {"obstacle": self.obstacle_violation(snap), "barycenter": batch_norm(eb),
                 "formation": batch_norm(ef)}
+
+    def agent_errors(self, snap):
+        """``agent_reward``: agent i's formation share ``sqrt(n_alive) |e_f,i|`` (the team error is
+        the norm over all robots, so equal shares give the team value)."""
+        _, ef = self._e(snap)
+        k = np.sqrt(np.maximum(snap.alive.sum(axis=1, keepdims=True), 1))
+        return {"formation": k * np.linalg.norm(ef, axis=-1)}
 
     def agent_features(self, snap):
         """(B, n, 4): the shared barycenter error and each agent's formation error."""
