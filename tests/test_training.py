@@ -42,6 +42,7 @@ def test_train_writes_the_run_folder(run_dir):
         assert (run_dir / f).is_file(), f
     assert (run_dir / "eval" / "evaluations.npz").is_file()
     assert list((run_dir / "checkpoints").glob("model_*_steps.zip"))
+    assert list((run_dir / "checkpoints").glob("model_vecnormalize_*_steps.pkl"))
     assert list((run_dir / "tb").rglob("events.out.tfevents.*"))
     cfg = json.loads((run_dir / "config.json").read_text())
     assert cfg["env"] == "nsb_gym/RigidFormation-v0"
@@ -73,6 +74,15 @@ def test_evaluate_on_the_trained_run(run_dir, tmp_path):
     by = {(r["method"], r["seed"]): r for r in eps}
     for s in ("100000", "100001"):
         assert float(by[("zero_residual", s)]["return"]) == pytest.approx(float(by[("nsb", s)]["return"]), abs=1e-9)
+
+
+def test_evaluate_a_checkpoint(run_dir, tmp_path):
+    from nsb_gym.training.evaluate import evaluate
+
+    ckpt = sorted((run_dir / "checkpoints").glob("model_*_steps.zip"))[0]
+    res = evaluate(None, [str(ckpt)], seeds="3-4", out=str(tmp_path / "ck"), methods=["nsb"],
+                   env_kwargs={"duration": 3.0, "variant": "hard"}, video=False, progress=False)
+    assert [d["method"] for d in res["summary"]] == ["nsb", "ppo_residual_null"]
 
 
 def test_scratch_and_multiagent_routes(tmp_path):

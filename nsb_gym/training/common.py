@@ -99,6 +99,8 @@ def load_spec(model_path: str) -> dict:
     """The run spec (``config.json``) beside a saved ``model.zip``."""
     folder = os.path.dirname(os.path.abspath(model_path))
     path = os.path.join(folder, "config.json")
+    if not os.path.exists(path) and os.path.basename(folder) == "checkpoints":
+        path = os.path.join(os.path.dirname(folder), "config.json")  # a checkpoint's run
     if not os.path.exists(path):
         raise FileNotFoundError(f"{path}: no run config beside the model (train with ppo_residual.py)")
     with open(path) as f:

@@ -90,6 +90,13 @@ class _ModelPolicy:
         self.model = algo.load(model_path, device="cpu")
         self.obs_rms = None
         vn = os.path.join(os.path.dirname(os.path.abspath(model_path)), "vecnormalize.pkl")
+        name = os.path.basename(model_path)
+        if name.startswith("model_") and name.endswith("_steps.zip"):  # a checkpoint
+            vn = os.path.join(os.path.dirname(os.path.abspath(model_path)),
+                              name.replace("model_", "model_vecnormalize_").replace(".zip", ".pkl"))
+            if not os.path.exists(vn):
+                raise FileNotFoundError(f"{vn}: the checkpoint's normalization statistics are "
+                                        "missing (checkpoints before save_vecnormalize)")
         if os.path.exists(vn):
             import pickle
 

@@ -237,7 +237,8 @@ def train(args) -> dict:
                 print(f"reference (zero residual = NSB expert) on the evaluation seeds: {mean:.2f} +/- {std:.2f}")
     if args.checkpoint_freq > 0:
         callbacks.append(CheckpointCallback(max(1, args.checkpoint_freq // n_entries),
-                                            os.path.join(out, "checkpoints"), name_prefix="model"))
+                                            os.path.join(out, "checkpoints"), name_prefix="model",
+                                            save_vecnormalize=True))
     algo_keys = (("timesteps", "n_envs", "vec", "seed", "vecnormalize", "learning_rate", "gamma",
                   "net_arch", "sde", "sde_sample_freq")
                  + (("buffer_size", "learning_starts", "train_freq", "gradient_steps", "tau")
