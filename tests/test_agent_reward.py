@@ -62,3 +62,25 @@ def test_off_by_default_and_validated():
     assert "agent_rewards" not in info
     with pytest.raises(ValueError, match="agent_reward"):
         load("rigid_formation").VectorEnv(num_envs=1, agent_reward="yes")
+
+
+def test_reward_weights_kwarg():
+    """``reward_weights`` replaces the mission's weights by name; unknown names are an error."""
+    mod = load("circular_formation")
+    envs = [mod.VectorEnv(num_envs=2, duration=1.0, **kw)
+            for kw in ({}, {"reward_weights": {"swaps_left": 1.0, "barycenter": 2.0}})]
+    for e in envs:
+        e.reset(seed=3)
+    _, r0, _, _, info = envs[0].step(envs[0].expert_action())
+    _, r1, _, _, _ = envs[1].step(envs[1].expert_action())
+    te = info["task_errors"]
+    assert np.allclose(r1 - r0, -te["swaps_left"] - te["barycenter"] / 0.1)
+    with pytest.raises(ValueError, match=r"unknown task\(s\) \['swap'\]"):
+        mod.VectorEnv(num_envs=1, reward_weights={"swap": 1.0})
+    got = []
+    for kw in ({}, {"reward_weights": {"swaps_left": 1.0}}):  # the single-env core too
+        single = mod.parallel_env(duration=1.0, **kw)
+        single.reset(seed=3)
+        _, rs, _, _, _ = single.step({a: np.zeros(2, np.float32) for a in single.agents})
+        got.append(list(rs.values())[0])
+    assert got[1] == pytest.approx(got[0] - 3.0)  # three swaps still to do

@@ -8,6 +8,8 @@ rejected with a :class:`ValueError` that lists the valid ones, and ranges are ch
 from __future__ import annotations
 
 import dataclasses
+import math
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,6 +22,7 @@ from .fields import (
     optional,
     positive,
     real,
+    rule,
     text,
     validate_fields,
 )
@@ -80,6 +83,7 @@ class GroundConfig:
     n_obstacles: int = 2  # obstacles listed in each observation
     contact_penalty: float = 1.0  # reward per new contact
     agent_reward: bool = False  # per-agent rewards: the agent's own task errors plus the team terms
+    reward_weights: dict | None = None  # task -> weight, over the mission's (see its Reward)
     remove_failed: bool = False  # PettingZoo removal semantics for lost robots
     # obstacle supervisor (thesis 4.1.7; see nsb_gym.envs.core.supervisor): the defaults are the
     # literal rule, one closest obstacle per robot, active only inside the safe distance
@@ -110,6 +114,11 @@ class GroundConfig:
         n_neighbours=integer(0),
         n_obstacles=integer(0), contact_penalty=real(0.0), remove_failed=boolean(),
         agent_reward=boolean(),
+        reward_weights=rule("None or a dict task name -> finite weight",
+                            lambda v: v is None or (isinstance(v, dict) and all(
+                                isinstance(k, str) and isinstance(w, numbers.Real)
+                                and not isinstance(w, bool) and math.isfinite(w)
+                                for k, w in v.items()))),
         obstacle_levels=integer(1), braking=boolean(), activation_range=optional(positive()),
         obstacle_activation_range=optional(positive()), ball_feedforward=boolean(),
         drift_speed=real(0.0), drift_period=optional(positive()),

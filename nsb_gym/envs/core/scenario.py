@@ -101,6 +101,19 @@ class Scenario(ABC):
     def __init__(self, cfg):
         self.cfg = cfg
         self._memo = []  # [(snapshot, {key: value})] of the two latest snapshots
+        self._merge_reward_weights()
+
+    def _merge_reward_weights(self):
+        """``reward_weights`` of the config over the mission's (unknown task names: an error)."""
+        extra = getattr(self.cfg, "reward_weights", None)
+        if not extra:
+            return
+        known = set(type(self).reward_weights) | set(type(self).error_scales)
+        bad = sorted(set(extra) - known)
+        if bad:
+            raise ValueError(f"reward_weights: unknown task(s) {bad}; this mission's are "
+                             f"{sorted(known)}")
+        self.reward_weights = {**type(self).reward_weights, **{k: float(w) for k, w in extra.items()}}
 
     per_snapshot = per_snapshot
 

@@ -42,6 +42,13 @@ number of swaps done (1, count).
 
 Reward: ``-(|e_b| / 0.1 + 0.5 |e_f| / 0.3) + 1 per completed swap - contact_penalty * contacts``;
 with ``agent_reward=True`` agent i's own reward has ``sqrt(n) |e_f,i|`` in place of ``|e_f|``.
+``reward_weights={"swaps_left": w}`` adds ``-w`` per step and swap still to do. The default (no
+weight) rewards stalling: a swap starts when the formation error falls below 0.05 m and costs
+about 160 of return in formation error, while the +1 bonus is small, so holding the error just
+above the threshold forever pays more than the mission. A PPO residual found exactly that
+(issue 14: -531 return against NSB's -3215 on the drift variant, with 0 swaps in 30 of 30
+seeds). Train with ``{"swaps_left": 1.0}`` (``train/configs/circular_*``): then stalling from
+the start costs about 3,000 more than NSB's mission.
 Success: the three swaps done and |e_f| < 0.05 m.
 Version history: v0, initial release.
 """
@@ -111,7 +118,9 @@ class CircularFormationScenario(Scenario):
     variant_defaults = {"switching": {}, "hard": {}, "drift": {"drift_speed": 0.05}}
     n_features = 5
     reward_weights = {"obstacle": 1.0, "barycenter": 1.0, "formation": 0.5}
-    error_scales = {"obstacle": 0.05, "barycenter": 0.1, "formation": 0.3}
+    #: swaps_left has no weight by default (v0); ``reward_weights={"swaps_left": w}`` charges w
+    #: per step and swap still to do (see the module docstring: without it, stalling pays)
+    error_scales = {"obstacle": 0.05, "barycenter": 0.1, "formation": 0.3, "swaps_left": 1.0}
 
     def __init__(self, cfg):
         super().__init__(cfg)
