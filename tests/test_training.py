@@ -171,3 +171,26 @@ def test_sac_config_file_and_learning_curve(tmp_path):
         bad = tmp_path / "bad.json"
         bad.write_text(json.dumps({"algo": "sac", "learning_rat": 1e-3}))
         main(["--config", str(bad), "--out", str(tmp_path / "b")])
+
+
+def test_warm_start_continues_a_run(run_dir, tmp_path):
+    """--warm-start loads a previous run's policy: before any update, the new model acts as the
+    old one; a run of another mission's spaces is refused with a clear error."""
+    from stable_baselines3 import PPO
+
+    from nsb_gym.training.ppo import main
+
+    out = tmp_path / "warm"
+    args = ["--env", "nsb_gym/RigidFormation-v0", "--variant", "hard", "--env-kwargs", SHORT,
+            "--timesteps", "60", "--n-envs", "2", "--n-steps", "30", "--batch-size", "60",
+            "--n-epochs", "1", "--learning-rate", "0", "--eval-freq", "0", "--checkpoint-freq", "0",
+            "--no-progress", "--no-tensorboard", "--no-curve"]
+    assert main(args + ["--warm-start", str(run_dir / "model.zip"), "--out", str(out)]) == 0
+    old, new = PPO.load(run_dir / "model.zip"), PPO.load(out / "model.zip")
+    for a, b in zip(old.policy.parameters(), new.policy.parameters()):
+        assert np.array_equal(a.detach().numpy(), b.detach().numpy())  # lr 0: unchanged
+    with pytest.raises(ValueError, match="does not fit"):
+        main(["--env", "nsb_gym/Escort-v0", "--env-kwargs", json.dumps({"duration": 1.0}),
+              "--timesteps", "20", "--n-envs", "1", "--n-steps", "10", "--batch-size", "10",
+              "--eval-freq", "0", "--checkpoint-freq", "0", "--no-progress", "--no-curve",
+              "--warm-start", str(run_dir / "model.zip"), "--out", str(tmp_path / "bad")])

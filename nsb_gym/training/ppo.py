@@ -97,6 +97,8 @@ def build_parser(prog="ppo_residual.py") -> argparse.ArgumentParser:
     ap.add_argument("--tensorboard", action=argparse.BooleanOptionalAction, default=True)
     ap.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True)
     ap.add_argument("--torch-threads", type=int, default=1)
+    ap.add_argument("--warm-start", default=None,
+                    help="DIR/model.zip of a previous run to start from (its policy and statistics)")
     ap.add_argument("--curve", action=argparse.BooleanOptionalAction, default=True,
                     help="write curve.png / curve.csv (learning curve with the NSB reference)")
     sac = ap.add_argument_group("SAC (--algo sac)")
@@ -146,6 +148,28 @@ def _spec(args) -> dict:
                         saturation=args.saturation, expert_in_obs=not args.no_expert_obs)
     return {"env": args.env, "env_kwargs": env_kwargs, "residual": residual,
             "multiagent": bool(args.multiagent), "algo": args.algo}
+
+
+def _warm_start(model, venv, path):
+    """Start from a previous run's policy (same observation and action spaces) and, with
+    VecNormalize, its normalization statistics (``vecnormalize.pkl`` beside the model)."""
+    import pickle
+
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"--warm-start: {path} does not exist")
+    try:
+        model.set_parameters(path, exact_match=True, device="cpu")
+    except (ValueError, RuntimeError) as e:
+        raise ValueError(f"--warm-start {path}: its policy does not fit this run's spaces ({e})") from e
+    stats = os.path.join(os.path.dirname(os.path.abspath(path)), "vecnormalize.pkl")
+    if isinstance(venv, VecNormalize) and os.path.exists(stats):
+        with open(stats, "rb") as f:
+            old = pickle.load(f)
+        if old.obs_rms.mean.shape != venv.obs_rms.mean.shape:
+            raise ValueError(f"--warm-start {path}: its normalization statistics do not fit")
+        venv.obs_rms, venv.ret_rms = old.obs_rms, old.ret_rms
 
 
 def _default_out(spec, seed):
@@ -202,6 +226,8 @@ def train(args) -> dict:
                     use_sde=args.sde, sde_sample_freq=args.sde_sample_freq, target_kl=args.target_kl,
                     policy_kwargs=dict(net_arch=arch, log_std_init=log_std),
                     tensorboard_log=tb, verbose=0)
+    if args.warm_start:
+        _warm_start(model, venv, args.warm_start)
     callbacks = []
     eval_seed = args.seed + 10_000
     reference = None
@@ -245,6 +271,7 @@ def train(args) -> dict:
                     if args.algo == "sac" else
                     ("n_steps", "n_epochs", "gae_lambda", "ent_coef", "clip_range", "target_kl")))
     config = dict(spec, ppo={k: getattr(args, k) for k in algo_keys}, ideal=args.ideal,
+                  warm_start=args.warm_start,
         batch_size=batch, log_std_init=log_std, label=label_of(spec),
         versions={"python": platform.python_version(), "torch": torch.__version__,
                   "stable_baselines3": sb3.__version__, "numpy": np.__version__})
