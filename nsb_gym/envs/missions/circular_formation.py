@@ -46,9 +46,10 @@ with ``agent_reward=True`` agent i's own reward has ``sqrt(n) |e_f,i|`` in place
 weight) rewards stalling: a swap starts when the formation error falls below 0.05 m and costs
 about 160 of return in formation error, while the +1 bonus is small, so holding the error just
 above the threshold forever pays more than the mission. A PPO residual found exactly that
-(issue 14: -531 return against NSB's -3215 on the drift variant, with 0 swaps in 30 of 30
-seeds). Train with ``{"swaps_left": 1.0}`` (``train/configs/circular_*``): then stalling from
-the start costs about 3,000 more than NSB's mission.
+(issue 14, drift variant, 30 test seeds: -531 return against NSB's -3,215, with 0 swaps in 30 of
+30 seeds). With ``w = 1`` the mission pays more than stalling (NSB on the ideal variant: -2,399;
+stalling: about -3,430), but PPO still settled on stalling (2.93 of 3 swaps left;
+``results/circular_drift_swaps_w1/``); ``train/configs/circular_*`` use ``w = 5``.
 Success: the three swaps done and |e_f| < 0.05 m.
 Version history: v0, initial release.
 """
