@@ -16,6 +16,9 @@ Variants
     30-60 s (unreachable: the obstacle task keeps the robots 12 cm apart), 0.0500 m^2 after, 95 s.
     The thesis gives the three levels and the 95 s length, not the switching times: 30 s and 60 s
     are our choice. ``"hard"``: "fixed" with the realism options of :data:`REALISM_HARD`.
+    ``"drift"`` (ours, issue 14): "fixed" in a current of 0.05 m/s whose direction is drawn per
+    episode (``drift_speed``), which the NSB expert does not model: over 16 seeds it costs the
+    expert 1,475 +- 560 of return and all its successes (``benchmarks/model_errors.py``).
 
 Agent features (observation entries 7-10): barycenter error sigma_b,d - sigma_b (2, m) and
 variance error sigma_v,d - sigma_v (2, m^2), shared by all agents.
@@ -49,7 +52,7 @@ __all__ = ["BarycenterVarianceConfig", "BarycenterVarianceScenario", "Barycenter
 class BarycenterVarianceConfig(GroundConfig):
     """Mission 1 parameters (thesis defaults; m, m^2, s)."""
 
-    VARIANTS = ("fixed", "schedule", "hard")
+    VARIANTS = ("fixed", "schedule", "hard", "drift")
     RULES = dict(barycenter=point(), variance=pair(real(0.0)),
                  schedule=timed(real(0.0), nonempty=True), safe_distance=positive(),
                  gain_obstacle=positive(), gain_barycenter=positive(), gain_variance=positive(),
@@ -73,7 +76,8 @@ class BarycenterVarianceScenario(Scenario):
 
     name = "barycenter_variance"
     config_cls = BarycenterVarianceConfig
-    variant_defaults = {"fixed": {}, "schedule": {"n_robots": 7, "duration": 95.0}, "hard": {}}
+    variant_defaults = {"fixed": {}, "schedule": {"n_robots": 7, "duration": 95.0}, "hard": {},
+                        "drift": {"drift_speed": 0.05}}
     n_features = 4
     reward_weights = {"barycenter": 1.0, "variance": 0.5}
     error_scales = {"barycenter": 0.1, "variance": 0.01}
