@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 export SDL_VIDEODRIVER ?= dummy
 export MPLBACKEND ?= Agg
 
-.PHONY: setup test demo bench results lint clean
+.PHONY: setup test demo bench results results-drift lint clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -35,8 +35,12 @@ bench: $(STAMP)
 results: $(STAMP)
 	PY=$(PY) bash train/reproduce.sh
 
+# issue 14's results on the drift variants (about 2.5 h on 2 cores; train/configs/)
+results-drift: $(STAMP)
+	PY=$(PY) bash train/reproduce_drift.sh
+
 lint: $(STAMP)
 	$(VENV)/bin/ruff check nsb_gym
 
 clean:
-	rm -rf $(VENV) demo_out .pytest_cache runs results
+	rm -rf $(VENV) demo_out .pytest_cache runs   # results/ is tracked: the README's models
