@@ -32,19 +32,33 @@ def main(argv=None) -> int:
         else:
             from .training.evaluate import main as run
         return run(argv[1:], prog=f"nsb-gym {argv[0]}")
+    from . import __version__
+
     ap = argparse.ArgumentParser(prog="nsb-gym", description="NSB multi-robot missions (Arrichiello 2006)")
-    sub = ap.add_subparsers(dest="cmd", required=True)
+    ap.add_argument("--version", action="version", version=f"nsb-gym {__version__}")
+    sub = ap.add_subparsers(dest="cmd")
     sub.add_parser("train", help="PPO on a mission, residual on NSB or from scratch (see 'nsb-gym train --help')",
                    add_help=False)
     sub.add_parser("evaluate", help="NSB vs baselines vs PPO runs on the same seeds (see 'nsb-gym evaluate --help')",
                    add_help=False)
     d = sub.add_parser("demo", help="run an expert on a mission; write a GIF and a thesis-style figure")
     d.add_argument("mission", choices=sorted(MISSIONS))
-    d.add_argument("--variant", default=None)
+    d.add_argument("--variant", default=None,
+                   help="mission variant (default: the mission's first); see 'Variants' per mission")
     d.add_argument("--method", default="nsb", choices=["nsb", "layered", "motor_schema"])
     d.add_argument("--seed", type=int, default=0)
     d.add_argument("--out", default="demo_out")
     args = ap.parse_args(argv)
+    if args.cmd is None:  # a bare nsb-gym: the help, not an error
+        ap.print_help()
+        return 0
+    if args.cmd == "demo" and args.variant is not None:
+        from .envs.registry import load
+
+        variants = load(args.mission).GymEnv.scenario_cls.config_cls.VARIANTS
+        if args.variant not in variants:
+            d.error(f"argument --variant: invalid choice {args.variant!r} for {args.mission} "
+                    f"(choose from {', '.join(variants)})")
     if args.cmd == "demo":
         from .demo import demo
 
