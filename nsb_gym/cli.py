@@ -27,6 +27,13 @@ def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in ("train", "evaluate"):
         # the training tools own their option parsers; forward everything after the subcommand
+        from ._extras import MissingExtra, require
+
+        try:
+            require("train", f"nsb-gym {argv[0]}")
+        except MissingExtra as e:
+            print(f"nsb-gym {argv[0]}: error: {e}", file=sys.stderr)
+            return 2
         if argv[0] == "train":
             from .training.ppo import main as run
         else:
@@ -60,6 +67,12 @@ def main(argv=None) -> int:
             d.error(f"argument --variant: invalid choice {args.variant!r} for {args.mission} "
                     f"(choose from {', '.join(variants)})")
     if args.cmd == "demo":
+        from ._extras import MissingExtra, require
+
+        try:
+            require("render", "nsb-gym demo")
+        except MissingExtra as e:
+            d.error(str(e))
         from .demo import demo
 
         res = demo(args.mission, args.variant, out=args.out, method=args.method, seed=args.seed)

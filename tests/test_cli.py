@@ -28,3 +28,28 @@ def test_demo_bad_variant_lists_the_choices(capsys):
     err = capsys.readouterr().err
     assert "invalid choice 'nope' for rigid_formation" in err
     assert "open, static_obstacles, dynamic_obstacle, hard, drift" in err
+
+
+def test_missing_extras_name_the_install(monkeypatch, capsys):
+    """Without the extras, train / evaluate / demo and the SB3 adapters say what to install."""
+    import importlib
+    import types
+
+    import nsb_gym.wrappers as w
+    from nsb_gym import _extras
+
+    def imp(name):
+        if name.split(".")[0] in ("stable_baselines3", "pygame"):
+            raise ModuleNotFoundError(f"No module named {name!r}")
+        return importlib.import_module(name)
+
+    monkeypatch.setattr(_extras, "importlib", types.SimpleNamespace(import_module=imp))
+    assert main(["train", "--env", "x"]) == 2
+    assert "pip install 'nsb-gym[train]'" in capsys.readouterr().err
+    assert main(["evaluate"]) == 2
+    assert "nsb-gym evaluate needs the 'train' extra" in capsys.readouterr().err
+    with pytest.raises(_extras.MissingExtra, match=r"SharedPolicyVecEnv needs the 'train' extra"):
+        w.SharedPolicyVecEnv  # noqa: B018
+    with pytest.raises(SystemExit):
+        main(["demo", "escort"])
+    assert "pip install 'nsb-gym[render]'" in capsys.readouterr().err

@@ -22,6 +22,9 @@ __all__ = ["ResidualNSB", "ResidualNSBParallel", "ResidualNSBVector", "ResidualC
 
 def __getattr__(name):
     if name in ("SharedPolicyVecEnv", "BatchedVecEnv"):
+        from .._extras import require
+
+        require("train", f"nsb_gym.wrappers.{name}")
         from . import sb3
 
         return getattr(sb3, name)
