@@ -194,3 +194,28 @@ def test_warm_start_continues_a_run(run_dir, tmp_path):
               "--timesteps", "20", "--n-envs", "1", "--n-steps", "10", "--batch-size", "10",
               "--eval-freq", "0", "--checkpoint-freq", "0", "--no-progress", "--no-curve",
               "--warm-start", str(run_dir / "model.zip"), "--out", str(tmp_path / "bad")])
+
+
+def test_multiagent_evaluation_counts_whole_episodes(tmp_path):
+    """Evaluations during shared-policy training run whole episodes of distinct fixed seeds (not
+    robots of one episode), the same at every evaluation, and match the batched evaluator."""
+    from nsb_gym.training.callbacks import episode_returns
+    from nsb_gym.training.ppo import main
+
+    out = tmp_path / "ma"
+    kw = {"duration": 2.0}
+    assert main(["--env", "nsb_gym/RigidFormation-v0", "--env-kwargs", json.dumps(kw),
+                 "--multiagent", "--n-envs", "2", "--n-steps", "20", "--batch-size", "100",
+                 "--n-epochs", "1", "--timesteps", "400", "--eval-freq", "200",
+                 "--eval-episodes", "3", "--checkpoint-freq", "0", "--no-progress",
+                 "--no-tensorboard", "--no-curve", "--seed", "4", "--out", str(out)]) == 0
+    d = np.load(out / "eval" / "evaluations.npz")
+    assert d["results"].shape == (2, 3) and np.all(d["ep_lengths"] == 20)
+    assert len(set(d["results"][0].round(6))) == 3  # three seeds, three different episodes
+    summary = json.loads((out / "summary.json").read_text())
+    ref = summary["reference"]
+    assert ref["episodes"] == 3
+    spec = json.loads((out / "config.json").read_text())
+    ret, _ = episode_returns("zero_residual", spec, [10_004, 10_005, 10_006])
+    assert ref["zero_residual_return_mean"] == pytest.approx(ret.mean())
+    assert (out / "eval" / "best_model.zip").is_file() and (out / "eval" / "vecnormalize.pkl").is_file()

@@ -92,7 +92,8 @@ def build_parser(prog="ppo_residual.py") -> argparse.ArgumentParser:
     ap.add_argument("--sde-sample-freq", type=int, default=-1,
                     help="steps between gSDE noise resamples (-1: once per rollout)")
     ap.add_argument("--eval-freq", type=int, default=20_000, help="timesteps between evaluations (0: off)")
-    ap.add_argument("--eval-episodes", type=int, default=2)
+    ap.add_argument("--eval-episodes", type=int, default=4,
+                    help="whole episodes (fixed seeds) per evaluation, whatever the entries per env")
     ap.add_argument("--checkpoint-freq", type=int, default=50_000, help="timesteps between checkpoints (0: off)")
     ap.add_argument("--tensorboard", action=argparse.BooleanOptionalAction, default=True)
     ap.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True)
@@ -186,7 +187,7 @@ def train(args) -> dict:
     import stable_baselines3 as sb3
     import torch
     from stable_baselines3 import PPO
-    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
+    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
     from stable_baselines3.common.vec_env import VecNormalize
 
     from .common import label_of, make_vec_env
@@ -199,11 +200,8 @@ def train(args) -> dict:
     os.makedirs(out, exist_ok=True)
     venv = make_vec_env(spec, args.n_envs, args.seed, args.vec,
                         monitor_path=os.path.join(out, "monitor.csv"))
-    eval_env = make_vec_env(spec, 1, args.seed + 10_000, args.vec if args.vec != "subproc"
-                            else "dummy")  # reseeded before every evaluation
     if args.vecnormalize:
         venv = VecNormalize(venv, norm_obs=True, norm_reward=True, gamma=args.gamma)
-        eval_env = VecNormalize(eval_env, norm_obs=True, norm_reward=False, training=False)
     log_std = args.log_std_init if args.log_std_init is not None else (-1.0 if spec["residual"] else 0.0)
     arch = [int(x) for x in args.net_arch.split(",") if x]
     n_entries = venv.num_envs
@@ -232,33 +230,22 @@ def train(args) -> dict:
     eval_seed = args.seed + 10_000
     reference = None
     if args.eval_freq > 0:
-        # every evaluation replays the same seeds, so the curve compares like with like; the zero
-        # action on those seeds is the reference (the NSB expert for residual runs)
-        class FixedSeedEval(EvalCallback):
-            def _on_step(self):
-                if self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:
-                    self.eval_env.seed(eval_seed)
-                best = self.best_mean_reward
-                ok = super()._on_step()
-                if self.best_mean_reward != best and isinstance(venv, VecNormalize):
-                    # eval/best_model.zip stays loadable by evaluate.py: its statistics and config
-                    venv.save(os.path.join(out, "eval", "vecnormalize.pkl"))
-                return ok
+        # every evaluation replays whole episodes of the same seeds (all entries of an env are
+        # one episode), so the curve compares like with like; the zero action on those seeds is
+        # the reference (the NSB expert for residual runs)
+        from .callbacks import EpisodeEval, episode_returns
 
-        callbacks.append(FixedSeedEval(eval_env, n_eval_episodes=args.eval_episodes,
-                                       eval_freq=max(1, args.eval_freq // n_entries),
-                                       best_model_save_path=os.path.join(out, "eval"),
-                                       log_path=os.path.join(out, "eval"), deterministic=True))
+        callbacks.append(EpisodeEval(spec, eval_seed, args.eval_episodes,
+                                     max(1, args.eval_freq // n_entries), os.path.join(out, "eval"),
+                                     norm=venv if isinstance(venv, VecNormalize) else None))
         if spec["residual"] is not None:
-            from stable_baselines3.common.evaluation import evaluate_policy
-
-            class _Zero:
-                def predict(self, obs, state=None, episode_start=None, deterministic=True):
-                    return np.zeros((obs.shape[0],) + venv.action_space.shape, np.float32), None
-
-            eval_env.seed(eval_seed)
-            mean, std = evaluate_policy(_Zero(), eval_env, n_eval_episodes=args.eval_episodes)
-            reference = {"zero_residual_return_mean": float(mean), "zero_residual_return_std": float(std)}
+            if args.progress:
+                print("reference: the zero residual (= NSB expert) on the evaluation seeds ...",
+                      flush=True)
+            ret, _ = episode_returns("zero_residual", spec, list(range(eval_seed, eval_seed + args.eval_episodes)))
+            mean, std = float(ret.mean()), float(ret.std())
+            reference = {"zero_residual_return_mean": mean, "zero_residual_return_std": std,
+                         "episodes": int(ret.size)}
             if args.progress:
                 print(f"reference (zero residual = NSB expert) on the evaluation seeds: {mean:.2f} +/- {std:.2f}")
     if args.checkpoint_freq > 0:
@@ -287,7 +274,6 @@ def train(args) -> dict:
     if args.vecnormalize:
         venv.save(os.path.join(out, "vecnormalize.pkl"))
     venv.close()
-    eval_env.close()
     summary = {"out": out, "label": config["label"], "timesteps": int(model.num_timesteps),
                "wall_s": round(wall, 1), "steps_per_s": round(model.num_timesteps / wall, 1),
                "eval_seed": eval_seed, "reference": reference}
