@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ...controllers.obstacle import KIND_ROBOT
-from .scenario import per_snapshot
+from .scenario import merge_reward_weights, per_snapshot
 
 __all__ = ["BatchScenario", "Layout", "batch_norm"]
 
@@ -94,17 +94,7 @@ class BatchScenario(ABC):
         self._memo = []  # [(snapshot, {key: value})] of the two latest snapshots
         self._merge_reward_weights()
 
-    def _merge_reward_weights(self):
-        """``reward_weights`` of the config over the mission's (unknown task names: an error)."""
-        extra = getattr(self.cfg, "reward_weights", None)
-        if not extra:
-            return
-        known = set(type(self).reward_weights) | set(type(self).error_scales)
-        bad = sorted(set(extra) - known)
-        if bad:
-            raise ValueError(f"reward_weights: unknown task(s) {bad}; this mission's are "
-                             f"{sorted(known)}")
-        self.reward_weights = {**type(self).reward_weights, **{k: float(w) for k, w in extra.items()}}
+    _merge_reward_weights = merge_reward_weights  # the single scenario's rule
 
     # plumbing ------------------------------------------------------------------------------
     per_snapshot = per_snapshot  # the single scenario's memo (scenario.per_snapshot)

@@ -71,6 +71,20 @@ class StepMetrics:
     success: bool
 
 
+def merge_reward_weights(self) -> None:
+    """``reward_weights`` of the config over the mission's (unknown task names: an error); the
+    ``__init__`` step of :class:`Scenario` and of the batched scenario alike."""
+    extra = getattr(self.cfg, "reward_weights", None)
+    if not extra:
+        return
+    known = set(type(self).reward_weights) | set(type(self).error_scales)
+    bad = sorted(set(extra) - known)
+    if bad:
+        raise ValueError(f"reward_weights: unknown task(s) {bad}; this mission's are "
+                         f"{sorted(known)}")
+    self.reward_weights = {**type(self).reward_weights, **{k: float(w) for k, w in extra.items()}}
+
+
 def per_snapshot(self, snap, compute, *state):
     """``compute(snap)``, evaluated once per snapshot and value of ``state`` (the mission state
     it also reads, e.g. the swap count). The hooks of one step share it: the measured and the
@@ -103,17 +117,7 @@ class Scenario(ABC):
         self._memo = []  # [(snapshot, {key: value})] of the two latest snapshots
         self._merge_reward_weights()
 
-    def _merge_reward_weights(self):
-        """``reward_weights`` of the config over the mission's (unknown task names: an error)."""
-        extra = getattr(self.cfg, "reward_weights", None)
-        if not extra:
-            return
-        known = set(type(self).reward_weights) | set(type(self).error_scales)
-        bad = sorted(set(extra) - known)
-        if bad:
-            raise ValueError(f"reward_weights: unknown task(s) {bad}; this mission's are "
-                             f"{sorted(known)}")
-        self.reward_weights = {**type(self).reward_weights, **{k: float(w) for k, w in extra.items()}}
+    _merge_reward_weights = merge_reward_weights
 
     per_snapshot = per_snapshot
 
