@@ -1,4 +1,5 @@
-"""Wrappers: residual NSB actions (Gymnasium and PettingZoo) and the SB3 adapters.
+"""Wrappers: residual NSB actions (Gymnasium and PettingZoo), the SB3 adapters, and
+Safety-Gymnasium's 6-tuple ``step`` (:mod:`nsb_gym.wrappers.safety`).
 
 ``SharedPolicyVecEnv`` (PettingZoo envs, one entry per agent) and ``BatchedVecEnv`` (the native
 batched env, centralized or one entry per robot) need the ``train`` extra (stable-baselines3)
@@ -14,10 +15,12 @@ from .residual import (
     ResidualNSBParallel,
     ResidualNSBVector,
 )
+from .safety import SafetyGymnasiumVectorWrapper, SafetyGymnasiumWrapper
 
 __all__ = ["ResidualNSB", "ResidualNSBParallel", "ResidualNSBVector", "ResidualCore",
            "ResidualBatchCore", "SharedPolicyVecEnv",
-           "BatchedVecEnv", "PROJECTIONS", "SATURATIONS"]
+           "BatchedVecEnv", "PROJECTIONS", "SATURATIONS", "SafetyGymnasiumWrapper",
+           "SafetyGymnasiumVectorWrapper"]
 
 
 def __getattr__(name):

@@ -12,6 +12,7 @@ import dataclasses
 import numpy as np
 
 from .config import config_from_kwargs
+from .cost import step_costs
 from .observe import build_observations, obs_size
 from .replay import ReplayCopy
 from .sim import MissionSim
@@ -105,6 +106,7 @@ class MissionEnvCore(ReplayCopy):
             "success": bool(m.success),
             "sim_time": float(m.time),
             "n_active": int(self.sim.alive.sum()),
+            **step_costs(m.new_contacts, m.errors.get("obstacle", 0.0)),
         }
 
     def _check_started(self, what="step()"):

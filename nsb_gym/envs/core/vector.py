@@ -40,6 +40,7 @@ from gymnasium.vector.utils import batch_space
 from .base import RENDER_MODES, as_real_array
 from .batch_sim import BatchSim
 from .config import config_from_kwargs
+from .cost import step_costs
 from .observe import build_observations_batch, obs_size
 from .replay import ReplayCopy
 
@@ -190,8 +191,8 @@ class NSBVectorEnv(ReplayCopy, VectorEnv):
         if self.render_mode == "human":
             self.render()
         info = self._info()
-        if "agent_rewards" in info:
-            info["agent_rewards"][reset] = 0.0
+        for k in [k for k in info if k == "agent_rewards" or k.startswith("cost")]:
+            info[k][reset] = 0.0  # no step was taken: like the reward, nothing to pay
         return self._obs(), rew, term, trunc, info
 
     def _step_same(self, a):
@@ -247,6 +248,8 @@ class NSBVectorEnv(ReplayCopy, VectorEnv):
         }
         info.update(self.sim.embodiment.info())
         info.update(self.scenario.info(self.sim))
+        info.update(step_costs(info["new_contacts"], m.errors.get("obstacle", np.zeros(self.num_envs)),
+                               info.get("connected")))
         per = self.scenario.agent_rewards(m, self.sim.snap)
         if per is not None:  # agent_reward: (B, n) per-agent rewards of this step
             info["agent_rewards"] = per[:, :self.n_robots]
