@@ -30,6 +30,7 @@ one NumPy call per operation, not B times. Conventions (Gymnasium 1.x):
 from __future__ import annotations
 
 import dataclasses
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 from gymnasium import spaces
@@ -44,6 +45,9 @@ from .cost import step_costs
 from .observe import build_observations_batch, obs_size
 from .replay import ReplayCopy
 
+if TYPE_CHECKING:
+    from .batch_scenario import BatchScenario
+
 __all__ = ["NSBVectorEnv"]
 
 
@@ -56,7 +60,7 @@ class NSBVectorEnv(ReplayCopy, VectorEnv):
         **kwargs: the mission config (as for the single envs).
     """
 
-    scenario_cls = None  # set by each mission's module
+    scenario_cls: type[BatchScenario] | None = None  # set by each mission's module
 
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": 10,
                 "autoreset_mode": AutoresetMode.NEXT_STEP}
@@ -74,6 +78,8 @@ class NSBVectorEnv(ReplayCopy, VectorEnv):
                              f"{autoreset_mode!r}")
         self.autoreset_mode = autoreset_mode
         sc = self.scenario_cls
+        if sc is None:
+            raise TypeError(f"{type(self).__name__}: no scenario_cls (each mission sets its own)")
         self.config = config_from_kwargs(sc.config_cls, kwargs, sc.variant_defaults)
         self.num_envs = int(num_envs)
         self.scenario = sc(self.config, self.num_envs)
@@ -96,7 +102,7 @@ class NSBVectorEnv(ReplayCopy, VectorEnv):
         self._started = False
         #: callables ``hook(done)`` run with SAME_STEP autoreset just before the envs ``done``
         #: (B,) bool are reset, while their final state is still in ``sim`` (wrappers read it)
-        self.autoreset_hooks = []
+        self.autoreset_hooks: list[Callable[[np.ndarray], None]] = []
 
     # ------------------------------------------------------------------ typed state
     @property
@@ -145,6 +151,25 @@ class NSBVectorEnv(ReplayCopy, VectorEnv):
         self.sim.reset(rngs)
         self._started = True
         self._autoreset[:] = False
+        return self._obs(), self._info()
+
+    def reset_done(self):
+        """Reset now the envs whose episode ended on the last ``step`` (with ``NEXT_STEP``
+        autoreset, their pending reset; the others are untouched), as frameworks that reset
+        ended envs themselves expect (TorchRL's ``"_reset"`` mask). Returns ``(obs, info)`` of
+        all B envs; the next ``step`` steps every env. Part of the replay record (copies stay
+        exact)."""
+        if not self._started:
+            raise RuntimeError("reset_done() called before reset()")
+        if self.autoreset_mode != AutoresetMode.NEXT_STEP:
+            raise RuntimeError("reset_done(): only with AutoresetMode.NEXT_STEP (SAME_STEP resets "
+                               "ended envs within step())")
+        done = self._autoreset
+        if done.any():
+            if self._record is not None:
+                self._record["actions"].append(None)  # replayed as reset_done()
+            self.sim.reset(envs=done)
+            self._autoreset = np.zeros(self.num_envs, dtype=bool)
         return self._obs(), self._info()
 
     def _check_actions(self, actions) -> np.ndarray:
@@ -285,4 +310,7 @@ class NSBVectorEnv(ReplayCopy, VectorEnv):
         self._started = True
         self.reset(options=record["options"])
         for a in record["actions"]:
-            self.step(a)
+            if a is None:
+                self.reset_done()
+            else:
+                self.step(a)
