@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 export SDL_VIDEODRIVER ?= dummy
 export MPLBACKEND ?= Agg
 
-.PHONY: setup test demo bench results results-drift lint clean
+.PHONY: setup test test-rllib demo bench results results-drift lint clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -14,13 +14,28 @@ $(PY):
 $(STAMP): $(PY) pyproject.toml
 	$(PY) -m pip install --upgrade pip
 	$(PY) -m pip install torch==2.13.0
-	$(PY) -m pip install -e ".[all]"
+	$(PY) -m pip install -e ".[all]" torch==2.13.0   # torch pinned: torchvision (benchmarl) must not upgrade it
 	touch $(STAMP)
 
 setup: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest -q -n 2
+
+# train/rllib_ppo.py's test in its own venv: the rllib extra's ray pins gymnasium 1.2.2, so it is
+# not in .venv (`all` has gymnasium 1.4); about 40 s once the venv is built
+RLLIB_VENV ?= .venv-rllib
+RLLIB_STAMP := $(RLLIB_VENV)/.installed
+
+$(RLLIB_STAMP): pyproject.toml
+	$(PYTHON) -m venv $(RLLIB_VENV)
+	$(RLLIB_VENV)/bin/python -m pip install --upgrade pip
+	$(RLLIB_VENV)/bin/python -m pip install torch==2.13.0
+	$(RLLIB_VENV)/bin/python -m pip install -e ".[rllib,dev]"
+	touch $(RLLIB_STAMP)
+
+test-rllib: $(RLLIB_STAMP)
+	$(RLLIB_VENV)/bin/python -m pytest -q -p no:cacheprovider tests/test_rllib.py
 
 demo: $(STAMP)
 	$(VENV)/bin/nsb-gym demo rigid_formation --out demo_out
@@ -43,4 +58,4 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check nsb_gym
 
 clean:
-	rm -rf $(VENV) demo_out .pytest_cache runs   # results/ is tracked: the README's models
+	rm -rf $(VENV) $(RLLIB_VENV) demo_out .pytest_cache runs   # results/ is tracked: the README's models

@@ -7,7 +7,9 @@ import importlib
 __all__ = ["MissingExtra", "require"]
 
 #: what each extra brings (pyproject's [project.optional-dependencies])
-EXTRAS = {"train": ("stable_baselines3", "torch"), "render": ("pygame", "matplotlib", "imageio")}
+EXTRAS = {"train": ("stable_baselines3", "torch"), "render": ("pygame", "matplotlib", "imageio"),
+          "data": ("minari", "h5py", "jax"), "torchrl": ("torch", "torchrl", "tensordict"),
+          "benchmarl": ("torch", "torchrl", "benchmarl")}
 
 
 class MissingExtra(ModuleNotFoundError):

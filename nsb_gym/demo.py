@@ -77,7 +77,10 @@ def run_expert(mission: str, variant: str | None = None, method: str = "nsb", se
         sb = getattr(env.scenario, "sigma_b", None)
         if hasattr(env.scenario, "reference"):  # a moving barycenter (the vessel fleet)
             sb = env.scenario.reference(np.array([env.sim_time]))[0][0]
-        tr.barycenter_desired.append(np.array(sb if sb is not None else snap.ball, float))
+        # the ball of a B = 1 view of the batched core is (1, 2): env 0's
+        goal = sb if sb is not None else snap.ball
+        tr.barycenter_desired.append(np.full(2, np.nan) if goal is None else
+                                     np.asarray(goal, float).reshape(-1, 2)[0])
         if "chain" in info:  # MANET: Figs. 5.15-5.16
             tr.extra.append({"robot": np.asarray(env.robot_position, float),
                              "chain": np.asarray(info["chain"]), "hops": int(info["hops"]),
@@ -100,8 +103,18 @@ def run_expert(mission: str, variant: str | None = None, method: str = "nsb", se
     return tr
 
 
+def _error_lines(ax, tr: Trace, t):
+    """Every task error against time, each labelled with its unit."""
+    from .training.evaluate import task_error_unit
+
+    for name in tr.errors[0]:
+        ax.plot(t, [e[name] for e in tr.errors], label=f"{name} [{task_error_unit(name)}]")
+    ax.set_ylabel("task error norm (unit in legend)")
+
+
 def plot_trace(tr: Trace, path: str, title: str = ""):
-    """Thesis-style figure of a :class:`Trace` saved to ``path`` (PNG)."""
+    """Thesis-style figure of a :class:`Trace` saved to ``path`` (PNG); returns the (closed)
+    matplotlib ``Figure``."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -126,7 +139,7 @@ def plot_trace(tr: Trace, path: str, title: str = ""):
     for k, c in enumerate("br"):
         ax[0, 1].plot(t, bary[:, k], c, label=f"sigma_b,{'xy'[k]}")
         ax[0, 1].plot(t, bd[:, k], c + "--", label=f"sigma_b,d,{'xy'[k]}")
-    ax[0, 1].set(xlabel="t [s]", ylabel="[m]", title="b) barycenter")
+    ax[0, 1].set(xlabel="t [s]", ylabel="barycenter [m]", title="b) barycenter")
     ax[0, 1].legend(fontsize=7)
     if tr.extra and "sigma_v" in tr.extra[0]:
         sv = np.array([e["sigma_v"] for e in tr.extra])
@@ -134,28 +147,31 @@ def plot_trace(tr: Trace, path: str, title: str = ""):
         for k, c in enumerate("br"):
             ax[1, 0].plot(t, sv[:, k], c, label=f"sigma_v,{'xy'[k]}")
             ax[1, 0].plot(t, svd[:, k], c + "--", label=f"sigma_v,d,{'xy'[k]}")
-        ax[1, 0].set(xlabel="t [s]", ylabel="[m^2]", title="c) variance")
+        ax[1, 0].set(xlabel="t [s]", ylabel="variance [m^2]", title="c) variance")
         ax[1, 0].legend(fontsize=7)
     elif tr.extra and "per_robot" in tr.extra[0]:
         m = max(len(e["per_robot"]) for e in tr.extra)
         pr = np.array([np.pad(e["per_robot"], (0, m - len(e["per_robot"])), constant_values=np.nan)
                        for e in tr.extra])
         ax[1, 0].plot(t, pr, lw=0.8)
-        ax[1, 0].set(xlabel="t [s]", ylabel="[m]", title="c) per-robot error norms")
-    for name in tr.errors[0]:
-        ax[1, 1].plot(t, [e[name] for e in tr.errors], label=name)
+        ax[1, 0].set(xlabel="t [s]", ylabel="per-robot error norm [m]",
+                     title="c) per-robot error norms")
+    else:
+        ax[1, 0].axis("off")
+    _error_lines(ax[1, 1], tr, t)
     ax[1, 1].set(xlabel="t [s]", title="d) task errors by priority")
     ax[1, 1].legend(fontsize=7)
     fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+    return fig
 
 
 def _plot_fleet(tr: Trace, path: str, title: str, plt):
     """The vessel fleet's figure (Figs. 5.9, 5.11-5.12): a) paths (North up, East right), b) the
     barycenter against its trajectory, c) task errors, d) the current estimate against the
-    truth, e) the headings."""
+    truth, e) the headings; returns the (closed) ``Figure``."""
     t = np.asarray(tr.times)
     fig, ax = plt.subplots(2, 3, figsize=(14, 8))
     P = np.array(tr.positions)  # (T, n, 2) NED
@@ -169,32 +185,33 @@ def _plot_fleet(tr: Trace, path: str, title: str, plt):
     for k, c in enumerate("br"):
         ax[0, 1].plot(t, bary[:, k], c, label=f"sigma_b,{'ne'[k]}")
         ax[0, 1].plot(t, bd[:, k], c + "--", label=f"sigma_b,d,{'ne'[k]}")
-    ax[0, 1].set(xlabel="t [s]", ylabel="[m]", title="b) barycenter")
+    ax[0, 1].set(xlabel="t [s]", ylabel="barycenter [m]", title="b) barycenter")
     ax[0, 1].legend(fontsize=7)
-    for name in tr.errors[0]:
-        ax[0, 2].plot(t, [e[name] for e in tr.errors], label=name)
-    ax[0, 2].set(xlabel="t [s]", ylabel="[m]", title="c) task errors by priority")
+    _error_lines(ax[0, 2], tr, t)
+    ax[0, 2].set(xlabel="t [s]", title="c) task errors by priority")
     ax[0, 2].legend(fontsize=7)
     w = np.array([e["current"] for e in tr.extra])
     w0 = tr.extra[0]["current_true"]
     for k, c in enumerate("brg"):
         ax[1, 0].plot(t, w[:, k], c, label=f"w_hat,{k + 1}")
         ax[1, 0].axhline(w0[k], color=c, ls="--", lw=0.8)
-    ax[1, 0].set(xlabel="t [s]", ylabel="[N]", title="d) current estimate (dashed: true)")
+    ax[1, 0].set(xlabel="t [s]", ylabel="current estimate [N]",
+                 title="d) current estimate (dashed: true)")
     ax[1, 0].legend(fontsize=7)
     ax[1, 1].plot(t, np.array([e["headings"] for e in tr.extra]), lw=0.8)
-    ax[1, 1].set(xlabel="t [s]", ylabel="[rad]", title="e) headings")
+    ax[1, 1].set(xlabel="t [s]", ylabel="heading [rad]", title="e) headings")
     ax[1, 2].axis("off")
     fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+    return fig
 
 
 def _plot_manet(tr: Trace, path: str, title: str, plt):
     """MANET's figure (Figs. 5.15-5.16): six snapshots of the antennas (red, numbered), the robot
     (blue), the base (star), the goals (x), the walls and the virtual chain; then the hop count
-    and the bridge over time, and the task errors."""
+    and the bridge over time, and the task errors; returns the (closed) ``Figure``."""
     t = np.asarray(tr.times)
     lay = tr.layout
     fig, ax = plt.subplots(2, 4, figsize=(16, 8))
@@ -218,16 +235,17 @@ def _plot_manet(tr: Trace, path: str, title: str, plt):
     hops = np.array([e["hops"] for e in tr.extra])
     ax[1, 2].plot(t, hops, "k-", label="hops base -> robot")
     ax[1, 2].plot(t, np.array([e["connected"] for e in tr.extra], float), "g-", label="bridge")
-    ax[1, 2].set(xlabel="t [s]", title="hops and bridge (5.15)")
+    ax[1, 2].set(xlabel="t [s]", ylabel="hops (count); bridge (1: up, 0: down)",
+                 title="hops and bridge (5.15)")
     ax[1, 2].legend(fontsize=7)
-    for name in tr.errors[0]:
-        ax[1, 3].plot(t, [e[name] for e in tr.errors], label=name)
-    ax[1, 3].set(xlabel="t [s]", ylabel="[m]", title="task errors", yscale="symlog")
+    _error_lines(ax[1, 3], tr, t)
+    ax[1, 3].set(xlabel="t [s]", title="task errors", yscale="symlog")
     ax[1, 3].legend(fontsize=7)
     fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+    return fig
 
 
 def demo(mission: str, variant: str | None = None, out: str = "demo_out", method: str = "nsb",
@@ -242,7 +260,7 @@ def demo(mission: str, variant: str | None = None, out: str = "demo_out", method
     gif = os.path.join(out, name + ".gif")
     png = os.path.join(out, name + ".png")
     imageio.mimsave(gif, tr.frames, duration=1000.0 * 2 / fps, loop=0)  # ms per frame
-    plot_trace(tr, png, title=f"{mission} ({variant or 'default'}), {method}")
+    plot_trace(tr, png, title=f"{mission} ({variant or 'default'}), {method}, seed {seed}")
     final = {k: round(v, 4) for k, v in tr.errors[-1].items()}
     return {"gif": gif, "figure": png, "final_errors": final, "collisions": tr.info["collisions"],
             "success": tr.info["success"]}

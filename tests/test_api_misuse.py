@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import nsb_gym  # noqa: F401
-from nsb_gym.envs.registry import MISSIONS, load
+from nsb_gym.envs.registry import MISSIONS, SINGLE_ROBOT, load
 
 
 @pytest.mark.parametrize("mission", list(MISSIONS))
@@ -69,6 +69,10 @@ def test_every_robot_starts_inside_the_arena_or_a_clear_error(mission, n):
     41 of 50 there), in the single and the batched env."""
     mod = load(mission)
     for make in (lambda: mod.GymEnv(n_robots=n), lambda: mod.VectorEnv(num_envs=2, n_robots=n)):
+        if mission in SINGLE_ROBOT:  # one robot (chapter 3): another count is a clear error
+            with pytest.raises(ValueError, match="n_robots"):
+                make()
+            continue
         env = make()
         try:
             env.reset(seed=0)

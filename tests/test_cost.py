@@ -54,7 +54,8 @@ def test_gym_info_cost_matches_its_metrics(name):
         total += info["cost"]
         if term or trunc:
             break
-    if name not in ("vessel_fleet", "manet"):  # 60 steps of crowding cost something on the ground
+    # 60 steps of crowding cost something on the ground (a lone robot has no one to crowd)
+    if name not in ("vessel_fleet", "manet", "move_to_goal", "kick_to_goal"):
         assert total > 0
 
 

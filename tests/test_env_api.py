@@ -30,7 +30,7 @@ from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test, ren
 from pettingzoo.utils.conversions import parallel_to_aec  # noqa: E402
 
 import nsb_gym  # noqa: E402,F401  (registers the Gymnasium ids)
-from nsb_gym.envs.registry import MISSIONS, load  # noqa: E402
+from nsb_gym.envs.registry import MISSIONS, SINGLE_ROBOT, load  # noqa: E402
 
 try:  # noqa: E402
     from pettingzoo.test import state_test
@@ -46,8 +46,10 @@ RANDOM_START = [("barycenter_variance", v) for v in ("fixed", "schedule", "hard"
 
 
 #: defaults the generic tests give a mission whose own would break their step counts: they
-#: assume the ground missions' 0.1 s control period (the vessel fleet's is 1 s)
-_TEST_DEFAULTS = {"vessel_fleet": {"dt": 0.1}, "manet": {"dt": 0.1, "n_substeps": 1}}
+#: assume the ground missions' 0.1 s control period (the vessel fleet's is 1 s, move to goal's
+#: 0.05 s)
+_TEST_DEFAULTS = {"vessel_fleet": {"dt": 0.1}, "manet": {"dt": 0.1, "n_substeps": 1},
+                  "move_to_goal": {"dt": 0.1}}
 
 
 class _Module:
@@ -213,10 +215,15 @@ OPTION_SETS = [
 ]
 
 
+def _robots_ok(name, opts):
+    """``opts`` without ``n_robots`` for a one-robot mission (chapter 3), which refuses others."""
+    return {k: v for k, v in opts.items() if not (k == "n_robots" and name in SINGLE_ROBOT)}
+
+
 @pytest.mark.parametrize("opts", OPTION_SETS)
 @pytest.mark.parametrize("name", NAMES)
 def test_parallel_spaces_match_observations(name, opts):
-    env = _module(name).parallel_env(duration=3.0, **opts)
+    env = _module(name).parallel_env(duration=3.0, **_robots_ok(name, opts))
     for a in env.possible_agents:
         assert env.observation_space(a) is env.observation_space(a)
         assert env.action_space(a) is env.action_space(a)
@@ -240,7 +247,7 @@ def test_parallel_spaces_match_observations(name, opts):
 @pytest.mark.parametrize("opts", OPTION_SETS)
 @pytest.mark.parametrize("name", NAMES)
 def test_gym_spaces_match_observations(name, opts):
-    env = _make(name, duration=3.0, **opts)
+    env = _make(name, duration=3.0, **_robots_ok(name, opts))
     raw = env.unwrapped
     assert env.observation_space.shape == (raw.n_robots * raw.obs_dim,)
     assert env.action_space.shape == (2 * raw.n_robots,) and env.action_space.dtype == np.float32

@@ -309,7 +309,8 @@ def test_vector_env_i_follows_the_single_wrapper_seeded_s_plus_i(name, kw, proje
         for i, e in enumerate(singles):
             o, r, te, tr, inf = e.step(a[i])
             os_.append(o)
-            assert inf["new_contacts"] == 0 and not (te or tr)
+            # the kicker's contacts are its kicks (one robot-ball pair per env: still the same)
+            assert (inf["new_contacts"] == 0 or name == "kick_to_goal") and not (te or tr)
             assert abs(rv[i] - r) <= TOL and not (tv[i] or trv[i])
             np.testing.assert_allclose(iv["applied_action"][i], inf["applied_action"], rtol=0,
                                        atol=TOL, err_msg=f"step {t} env {i}")

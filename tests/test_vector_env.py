@@ -265,7 +265,8 @@ def test_env_0_is_the_single_env_bit_for_bit(mission):
         a = v.expert_action()
         _, r, _, _, info = v.step(a)
         _, r1, _, _, i1 = s.step(a[0])
-        assert i1["collisions"] == 0
+        # the kicker's contacts are its kicks: one robot-ball pair per env, still bit for bit
+        assert i1["collisions"] == 0 or mission == "kick_to_goal"
         sp = s.unwrapped.positions  # (n_active, 2) of the single core, (n, 2) of a B = 1 view
         sp = sp[v.alive[0]] if sp.shape[0] == v.alive.shape[1] else sp
         np.testing.assert_array_equal(v.positions[0][v.alive[0]], sp, err_msg=f"step {t}")

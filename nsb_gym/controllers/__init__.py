@@ -24,6 +24,12 @@ from .manet import (
     virtual_chain,
 )
 from .obstacle import ClosestObstacles, ObstacleAvoidance, closest_obstacles
+from .single_robot import (
+    ExecuteKick,
+    in_advancing_direction,
+    kick_target,
+    kick_velocity,
+)
 from .tasks import (
     AxisVariance,
     Barycenter,
@@ -31,6 +37,7 @@ from .tasks import (
     MoveToGoal,
     Perimeter,
     RigidFormation,
+    Sides,
     Task,
     Variance,
 )
@@ -38,9 +45,10 @@ from .tasks import (
 __all__ = [
     "NSBError", "InvalidGain", "InvalidInput", "TaskDefinitionError",
     "Task", "Barycenter", "Variance", "AxisVariance", "RigidFormation", "Circle", "Perimeter",
-    "MoveToGoal", "ObstacleAvoidance", "ClosestObstacles", "closest_obstacles",
+    "Sides", "MoveToGoal", "ObstacleAvoidance", "ClosestObstacles", "closest_obstacles",
     "compose", "compose_terms", "layered", "motor_schema", "combine", "saturate",
     "LevelTerm", "ComposeTerms", "METHODS",
     "ChainConnection", "link_graph", "bridge", "virtual_chain", "dynamic_priorities",
     "priority_links",
+    "ExecuteKick", "in_advancing_direction", "kick_velocity", "kick_target",
 ]

@@ -46,9 +46,11 @@ raise :class:`~nsb_gym.controllers.errors.InvalidInput` naming the argument.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from collections.abc import Sequence
+from typing import Any, NamedTuple
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ._validate import as_alive, as_batch_vector, as_positions, as_vector
 from .errors import InvalidInput, TaskDefinitionError
@@ -178,7 +180,7 @@ def comfort_zone(r_max, delta: float = 1.0 / 3.0, d_min=6.0):
     return dmin.copy(), dmax.copy()
 
 
-def link_graph(p, r_max, alive=None) -> np.ndarray:
+def link_graph(p: ArrayLike, r_max: ArrayLike, alive: ArrayLike | None = None) -> np.ndarray:
     """Direct-communication graph G (5.13): ``g_ij = |p_j - p_i| <= r_max,i``, ``g_ii = 0``.
 
     Args:
@@ -267,7 +269,7 @@ class Bridge(NamedTuple):
     hops_ji: np.ndarray
 
 
-def bridge(G, i, j) -> Bridge:
+def bridge(G: ArrayLike, i: ArrayLike, j: ArrayLike) -> Bridge:
     """Bi-directional radio bridge between nodes ``i`` and ``j`` (5.14-5.15), by reachability.
 
     Equivalent to ``c_ij c_ji != 0`` with ``C = G + G^2 + ... + G^(N-1)`` (N nodes; see the module
@@ -360,7 +362,8 @@ def _search_chain(q, r_nodes, alive, limit):
     return path if grow(0) else None
 
 
-def virtual_chain(base, antennas, agent, r_max, previous=None, alive=None,
+def virtual_chain(base: ArrayLike, antennas: ArrayLike, agent: ArrayLike, r_max: ArrayLike,
+                  previous: ArrayLike | None = None, alive: ArrayLike | None = None,
                   search: int = 0) -> VirtualChain:
     """Re-form the virtual chain of 5.2.4, batched over envs.
 
@@ -646,9 +649,10 @@ class ChainConnection(Task):
 
     scalar_sigma_ok = True
 
-    def __init__(self, chain=None, *, side: str = PREVIOUS, antenna=None, links=None,
-                 base=(0.0, 0.0), d_min=6.0, d_max=16.0, owned: bool = False, gain=1.0,
-                 **kwargs):
+    def __init__(self, chain: ArrayLike | None = None, *, side: str = PREVIOUS,
+                 antenna: int | None = None, links: ArrayLike | None = None,
+                 base: ArrayLike = (0.0, 0.0), d_min: ArrayLike = 6.0, d_max: ArrayLike = 16.0,
+                 owned: bool = False, gain: ArrayLike = 1.0, **kwargs: Any):
         super().__init__(gain, **kwargs)
         if (chain is None) == (links is None):
             raise TaskDefinitionError("chain, links: give exactly one of them")
@@ -656,21 +660,21 @@ class ChainConnection(Task):
         self.per_vehicle = self.owned
         self._side, self._antenna = side, antenna
         self.base = base
-        self._lo = self._hi = None
+        # the comfort band (self._lo, self._hi) is set by set_limits below, after the links
         if chain is not None:
             self.chain = chain
-        else:
+        elif links is not None:  # always, given the check above
             self.links = links
         self.set_limits(d_min, d_max)
 
     # ------------------------------------------------------------------ configuration
     @property
-    def chain(self):
+    def chain(self) -> np.ndarray | None:
         """The chain the links come from ((L,) or (B, L), a copy), or None if set by links."""
         return None if self._chain is None else self._chain.copy()
 
     @chain.setter
-    def chain(self, chain):
+    def chain(self, chain: ArrayLike) -> None:
         lk = chain_links(chain, self._side, self._antenna)
         self._set_links(lk)
         self._chain = _int_array(chain, "chain").copy()
@@ -681,7 +685,7 @@ class ChainConnection(Task):
         return self._links.copy()
 
     @links.setter
-    def links(self, links):
+    def links(self, links: ArrayLike) -> None:
         self._set_links(_links_array(links, "links"))
         self._chain = None
 
@@ -700,10 +704,10 @@ class ChainConnection(Task):
         return self._base[0].copy() if not self._base_b else self._base.copy()
 
     @base.setter
-    def base(self, c):
+    def base(self, c: ArrayLike) -> None:
         self._base, self._base_b = _points(c, "base")
 
-    def set_limits(self, d_min, d_max) -> None:
+    def set_limits(self, d_min: ArrayLike, d_max: ArrayLike) -> None:
         """Set the comfort band: scalars, or per link slot (m,) or (B, m), 0 < d_min < d_max."""
         lo = _finite_array(d_min, "d_min")
         hi = _finite_array(d_max, "d_max")
@@ -718,12 +722,12 @@ class ChainConnection(Task):
         self._lo, self._hi = lo.copy(), hi.copy()
 
     @property
-    def d_min(self):
+    def d_min(self) -> np.ndarray:
         """Inner radius of the comfort band (scalar or per slot)."""
         return self._lo.copy()
 
     @property
-    def d_max(self):
+    def d_max(self) -> np.ndarray:
         """Outer radius of the comfort band (scalar or per slot)."""
         return self._hi.copy()
 
@@ -921,7 +925,7 @@ class ChainConnection(Task):
     def _jacobian(self, s):
         return self._dense(s, False)
 
-    def full_jacobian(self, p) -> np.ndarray:
+    def full_jacobian(self, p: ArrayLike) -> np.ndarray:
         r"""Exact (m, 2n) derivative of :meth:`value`.
 
         With ``owned=True`` it adds the tails' :math:`-\hat r^T` blocks that :meth:`jacobian`
@@ -937,7 +941,8 @@ class ChainConnection(Task):
 # ------------------------------------------------------------------------------------------------
 # dynamic priorities (5.2.3)
 # ------------------------------------------------------------------------------------------------
-def dynamic_priorities(chain, agent_antenna, agent=None, order: str = "thesis"):
+def dynamic_priorities(chain: ArrayLike, agent_antenna: ArrayLike, agent: int | None = None,
+                       order: str = "thesis") -> dict | list[dict]:
     """Per-antenna task stacks of 5.2.3, highest priority first, as plain data.
 
     ``order="thesis"`` (5.2.3 as printed): for the antenna at chain position j (k_0 the base)
@@ -1005,7 +1010,8 @@ def dynamic_priorities(chain, agent_antenna, agent=None, order: str = "thesis"):
         stacks = {}
         for j, a in enumerate(k):
             prev = (PREVIOUS, k[j - 1] if j else BASE)
-            st = [(OBSTACLES, None)] + ([prev] if order == "anchored" else [])
+            st: list[tuple[str, int | None]] = \
+                [(OBSTACLES, None)] + ([prev] if order == "anchored" else [])
             if a == closest:
                 st.append((KEEP_AGENT, agent))
             if j + 1 < len(k):
@@ -1021,7 +1027,8 @@ def dynamic_priorities(chain, agent_antenna, agent=None, order: str = "thesis"):
     return out if batch else out[0]
 
 
-def priority_links(priorities, n: int, levels: int = 3, kinds: bool = False):
+def priority_links(priorities: dict | Sequence[dict], n: int, levels: int = 3, kinds: bool = False
+                   ) -> list[np.ndarray] | tuple[list[np.ndarray], list[np.ndarray]]:
     """Link tables of the link tasks of :func:`dynamic_priorities`, one per priority level.
 
     Every stack starts with OBSTACLES; its link tasks (NEXT, PREVIOUS, KEEP_AGENT, COMFORT) are
@@ -1047,7 +1054,7 @@ def priority_links(priorities, n: int, levels: int = 3, kinds: bool = False):
         ``kinds``, the pair (that list, the list of kind arrays).
     """
     batch = isinstance(priorities, (list, tuple))
-    envs = list(priorities) if batch else [priorities]
+    envs: list = list(priorities) if batch else [priorities]
     if not envs or not all(isinstance(d, dict) for d in envs):
         raise InvalidInput("priorities: expected a dict of dynamic_priorities or a list of them")
     n = int(n)

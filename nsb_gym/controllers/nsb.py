@@ -28,9 +28,12 @@ entries as they are.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ._validate import _all_finite, as_alive, as_batch_positions, as_positions, single_only
 from .errors import InvalidInput
@@ -42,7 +45,8 @@ __all__ = ["compose", "compose_terms", "layered", "motor_schema", "combine", "sa
 METHODS = ("nsb", "layered", "motor_schema")
 
 
-def saturate(v, max_speed, mode: str = "per_robot", *, alive=None) -> np.ndarray:
+def saturate(v: ArrayLike, max_speed: ArrayLike | None, mode: str = "per_robot", *,
+             alive: ArrayLike | None = None) -> np.ndarray:
     """Saturate planar velocities ``v`` (n, 2) to norm ``max_speed`` (m/s).
 
     ``mode="per_robot"`` clips each robot's norm independently (what a vehicle's actuators do);
@@ -149,7 +153,7 @@ def _level_state(task, p, shared, sigma_d, v_lower, states):
     return st, sigma_d
 
 
-def _batch_inputs(p, alive):
+def _batch_inputs(p, alive) -> tuple[np.ndarray, np.ndarray]:
     p = as_batch_positions(p)
     return p, as_alive(alive, p.shape[:2])
 
@@ -242,7 +246,8 @@ class ComposeTerms:
         return tuple(t.error for t in self.levels)
 
 
-def compose(p, stack, *, alive=None, _states=None) -> np.ndarray:
+def compose(p: ArrayLike, stack: Sequence[Sequence[Any]], *, alive: ArrayLike | None = None,
+            _states: dict | None = None) -> np.ndarray:
     """NSB composition (3.7)-(3.8) of ``stack`` at positions ``p``; returns (n, 2) velocities (m/s).
 
     A batch ``p`` (B, n, 2) with ``alive`` (B, n) returns (B, n, 2) (see "Batches" above).
@@ -257,7 +262,7 @@ def compose(p, stack, *, alive=None, _states=None) -> np.ndarray:
     p = as_positions(p)
     levels = _levels(stack)
     v = None
-    shared = {}
+    shared: dict[type, Any] = {}
     for task, sd, sdd in reversed(levels):
         state, sd = _level_state(task, p, shared, sd, v, _states)
         vi = task._velocity(state, sd, sdd)[0]
@@ -265,7 +270,8 @@ def compose(p, stack, *, alive=None, _states=None) -> np.ndarray:
     return _finite(v, p)
 
 
-def compose_terms(p, stack, *, alive=None) -> ComposeTerms:
+def compose_terms(p: ArrayLike, stack: Sequence[Sequence[Any]], *,
+                  alive: ArrayLike | None = None) -> ComposeTerms:
     """NSB composition with every level's sigma, error, own velocity and contribution.
 
     The contributions sum to :func:`compose`'s output. Costs O(L^2) projections for L levels, so
@@ -279,7 +285,7 @@ def compose_terms(p, stack, *, alive=None) -> ComposeTerms:
     single_only(alive)
     p = as_positions(p)
     levels = _levels(stack)
-    shared = {}
+    shared: dict[type, Any] = {}
     # bottom-up, as compose: gated tasks see the velocity composed below them
     own, v = [], None
     for task, sd, sdd in reversed(levels):
@@ -298,7 +304,8 @@ def compose_terms(p, stack, *, alive=None) -> ComposeTerms:
     return ComposeTerms(_finite(total, p), tuple(terms))
 
 
-def layered(p, stack, tolerance: float = 1e-3, *, alive=None, _states=None) -> np.ndarray:
+def layered(p: ArrayLike, stack: Sequence[Sequence[Any]], tolerance: float = 1e-3, *,
+            alive: ArrayLike | None = None, _states: dict | None = None) -> np.ndarray:
     """Competitive / layered coordination (3.1.1): per vehicle, only the highest active task acts.
 
     A per-vehicle task (obstacle avoidance, circle, goal) is active for the vehicles whose own row
@@ -313,7 +320,7 @@ def layered(p, stack, tolerance: float = 1e-3, *, alive=None, _states=None) -> n
     n = p.shape[0]
     v = np.zeros((n, 2))
     free = np.ones(n, dtype=bool)
-    shared = {}
+    shared: dict[type, Any] = {}
     for task, sd, sdd in _levels(stack):
         st, sd = _level_state(task, p, shared, sd, None, _states)
         vi, _, e = task._velocity(st, sd, sdd)
@@ -325,8 +332,9 @@ def layered(p, stack, tolerance: float = 1e-3, *, alive=None, _states=None) -> n
     return _finite(v, p)
 
 
-def motor_schema(p, stack, weights=None, max_speed=None, *, alive=None,
-                 _states=None) -> np.ndarray:
+def motor_schema(p: ArrayLike, stack: Sequence[Sequence[Any]], weights: ArrayLike | None = None,
+                 max_speed: ArrayLike | None = None, *, alive: ArrayLike | None = None,
+                 _states: dict | None = None) -> np.ndarray:
     """Cooperative / motor-schema coordination (3.1.2): ``saturate(sum_i w_i v_i, max_speed)``.
 
     ``weights`` defaults to 1 per level; ``max_speed`` (m/s) None means no saturation. A batch
@@ -344,7 +352,7 @@ def motor_schema(p, stack, weights=None, max_speed=None, *, alive=None,
         raise InvalidInput(f"weights: expected {len(levels)} finite weights, got {w.shape}")
     if batch:
         v = np.zeros(p.shape)
-        shared = {}
+        shared: dict[type, Any] = {}
         for wi, (task, sd, sdd) in zip(w, levels, strict=True):
             st, sd = _level_state_b(task, p, alive, shared, sd, None, _states)
             v += wi * task._velocity_b(st, sd, sdd)[0]
@@ -357,7 +365,8 @@ def motor_schema(p, stack, weights=None, max_speed=None, *, alive=None,
     return _finite(saturate(v, max_speed), p)
 
 
-def combine(p, stack, method: str = "nsb", *, alive=None, **kwargs) -> np.ndarray:
+def combine(p: ArrayLike, stack: Sequence[Sequence[Any]], method: str = "nsb", *,
+            alive: ArrayLike | None = None, **kwargs: Any) -> np.ndarray:
     """Compose ``stack`` with ``method`` in ``METHODS`` ("nsb", "layered", "motor_schema").
 
     ``alive`` (B, n) goes with a batch ``p`` (B, n, 2) (see "Batches" above).

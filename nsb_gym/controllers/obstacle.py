@@ -48,7 +48,10 @@ search) is :mod:`nsb_gym.controllers.search`; its names are re-exported here.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ._validate import (
     as_alive,
@@ -150,9 +153,12 @@ class ObstacleAvoidance(Task):
     scalar_sigma_ok = True
     per_vehicle = True
 
-    def __init__(self, points=None, segments=None, safe_distance=0.16, activation_range=None,
-                 avoid_robots=True, gain=1.0, robot_safe_distance=None, robot_activation_range=None,
-                 rank=0, braking=False, **kwargs):
+    def __init__(self, points: ArrayLike | None = None, segments: ArrayLike | None = None,
+                 safe_distance: float = 0.16, activation_range: float | None = None,
+                 avoid_robots: bool = True, gain: ArrayLike = 1.0,
+                 robot_safe_distance: float | None = None,
+                 robot_activation_range: float | None = None, rank: int = 0,
+                 braking: bool = False, **kwargs: Any):
         super().__init__(gain, **kwargs)
         if isinstance(rank, bool) or not isinstance(rank, (int, np.integer)) or rank < 0:
             raise TaskDefinitionError(f"rank: expected an integer >= 0 (0 = closest), got {rank!r}")
@@ -181,7 +187,8 @@ class ObstacleAvoidance(Task):
         self.avoid_robots = bool(avoid_robots)
         self.set_obstacles(points, segments)
 
-    def set_obstacles(self, points=None, segments=None, point_velocities=None) -> None:
+    def set_obstacles(self, points: ArrayLike | None = None, segments: ArrayLike | None = None,
+                      point_velocities: ArrayLike | None = None) -> None:
         """Replace the point and segment obstacles (copied); e.g. a moving ball each step.
 
         ``point_velocities`` (k, 2) m/s, the measured velocities of the point obstacles, makes
@@ -208,7 +215,7 @@ class ObstacleAvoidance(Task):
             pv = pv if np.any(pv) else None
         self._points, self._segments, self._point_vel = pts, seg, pv
         self._env_count = envs.pop() if envs else None  # B of per-env obstacles, else None
-        self._statics = None  # built on first use by a large team (see _closest_grid)
+        self._statics: _Statics | None = None  # built on first use by a large team (_closest_grid)
 
     @property
     def points(self) -> np.ndarray:
@@ -220,7 +227,7 @@ class ObstacleAvoidance(Task):
         """Segment obstacles, (k, 2, 2) m, or (B, k, 2, 2) per env (a copy)."""
         return self._segments.copy()
 
-    def closest(self, p, alive=None) -> ClosestObstacles:
+    def closest(self, p: ArrayLike, alive: ArrayLike | None = None) -> ClosestObstacles:
         """Each vehicle's closest obstacle (robots searched within the activation range).
 
         With ``rank`` k, its (k+1)-th closest. A batch ``p`` (B, n, 2) with ``alive`` gives
@@ -249,7 +256,7 @@ class ObstacleAvoidance(Task):
         return _closest(p, self._points, self._segments, self.avoid_robots,
                         self.robot_activation_range, static_range, self._statics)
 
-    def active(self, p, alive=None) -> np.ndarray:
+    def active(self, p: ArrayLike, alive: ArrayLike | None = None) -> np.ndarray:
         """Indices of the vehicles whose task is active (its rows, in vehicle order).
 
         For a batch ``p`` (B, n, 2) with ``alive``: the (B, n) bool mask of the existing rows.
@@ -357,7 +364,7 @@ class ObstacleAvoidance(Task):
         rows[s.active] = s.r
         return _blocks_to_dense(rows, s.n)[s.active]
 
-    def full_jacobian(self, p) -> np.ndarray:
+    def full_jacobian(self, p: ArrayLike) -> np.ndarray:
         """Exact (m, 2n) derivative of :meth:`value`, including -r_i^T on the columns of the robot
         that is vehicle i's obstacle (analysis only; NSB uses :meth:`jacobian`)."""
         s = self._prepare(as_positions(p))

@@ -32,6 +32,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ._validate import as_alive, as_batch_positions, as_points, as_positions, as_segments
 from .errors import InvalidInput
@@ -50,7 +51,8 @@ class ClosestObstacles:
 
     __slots__ = ("dist", "point", "kind", "index")
 
-    def __init__(self, dist, point, kind, index):
+    def __init__(self, dist: np.ndarray, point: np.ndarray, kind: np.ndarray,
+                 index: np.ndarray) -> None:
         self.dist, self.point, self.kind, self.index = dist, point, kind, index
 
 
@@ -88,8 +90,9 @@ def segment_closest_points(p: np.ndarray, seg: np.ndarray) -> np.ndarray:
     return a[None, :, :] + t[:, :, None] * ab[None, :, :]
 
 
-def closest_obstacles(p, points=None, segments=None, avoid_robots=True,
-                      robot_range=np.inf) -> ClosestObstacles:
+def closest_obstacles(p: ArrayLike, points: ArrayLike | None = None,
+                      segments: ArrayLike | None = None, avoid_robots: bool = True,
+                      robot_range: float = np.inf) -> ClosestObstacles:
     """Closest obstacle point of every vehicle (thesis 4.1.7: closest obstacle first).
 
     Args:
@@ -205,7 +208,7 @@ def _nearest_in_runs(i, zs, zp, op, first, width, reach):
 
 
 _RUN_STEP = np.array([[-1], [1], [1]])  # run 0 is read backwards
-_RUN_STEPS = {}
+_RUN_STEPS: dict[int, np.ndarray] = {}
 
 
 def _run_steps(width):

@@ -25,7 +25,10 @@ zero velocity and an identity projector).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any
+
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy import sparse
 
 from ._validate import (
@@ -49,6 +52,7 @@ __all__ = [
     "RigidFormation",
     "Circle",
     "Perimeter",
+    "Sides",
     "MoveToGoal",
 ]
 
@@ -92,7 +96,19 @@ class Task:
     #: True for tasks whose rows depend on the velocity of the lower-priority levels (see ``_gate``)
     gated = False
 
-    def __init__(self, gain=1.0, *, damping_eps: float = DAMPING_EPS, damping_max: float = DAMPING_MAX):
+    if TYPE_CHECKING:  # the hooks subclasses implement (see above), declared for type checkers only
+        def _prepare(self, p: np.ndarray) -> Any: ...
+        def _n(self, state: Any) -> int: ...
+        def _value(self, state: Any) -> np.ndarray: ...
+        def _pinv(self, state: Any, x: np.ndarray) -> np.ndarray: ...
+        def _null(self, state: Any, v: np.ndarray) -> np.ndarray: ...
+        def _jacobian(self, state: Any) -> np.ndarray: ...
+        def _value_b(self, s: Any) -> np.ndarray: ...
+        def _pinv_b(self, s: Any, x: np.ndarray) -> np.ndarray: ...
+        def _null_b(self, s: Any, v: np.ndarray) -> np.ndarray: ...
+
+    def __init__(self, gain: ArrayLike = 1.0, *, damping_eps: float = DAMPING_EPS,
+                 damping_max: float = DAMPING_MAX):
         self.gain = gain
         if not (np.isfinite(damping_eps) and damping_eps > 0):
             raise TaskDefinitionError(f"damping_eps: must be finite and > 0, got {damping_eps}")
@@ -103,12 +119,12 @@ class Task:
 
     # ----------------------------------------------------------------------------- gain
     @property
-    def gain(self):
+    def gain(self) -> float | np.ndarray:
         """Lambda: a float, or a copy-on-set (m, m) positive-definite matrix."""
         return self._gain
 
     @gain.setter
-    def gain(self, value):
+    def gain(self, value: ArrayLike) -> None:
         self._gain = check_gain(value)
 
     def _apply_gain(self, e: np.ndarray) -> np.ndarray:
@@ -153,18 +169,18 @@ class Task:
     # ----------------------------------------------------------------------------- public API
     # Every public method takes one configuration ``p`` (n, 2) or a batch ``p`` (B, n, 2) with
     # ``alive`` (B, n) (see "Batches" in the class docstring); batched results have a leading B.
-    def value(self, p, alive=None) -> np.ndarray:
+    def value(self, p: ArrayLike, alive: ArrayLike | None = None) -> np.ndarray:
         """Task variable sigma = f(p), shape (m,), or (B, m) for a batch."""
         if np.ndim(p) == 3:
             return self._value_b(self._prepare_batch(p, alive))
         single_only(alive)
         return self._value(self._prepare(as_positions(p)))
 
-    def jacobian(self, p) -> np.ndarray:
+    def jacobian(self, p: ArrayLike) -> np.ndarray:
         """Dense (m, 2n) Jacobian, columns x1, y1, x2, y2, ... (analysis and tests only)."""
         return self._jacobian(self._prepare(as_positions(p)))
 
-    def sparse_jacobian(self, p, exact: bool = True):
+    def sparse_jacobian(self, p: ArrayLike, exact: bool = True) -> sparse.csr_array:
         """The (m, 2n) Jacobian as a SciPy CSR array, O(nnz) (used to project learned residuals).
 
         ``exact=True`` gives the full derivative of :meth:`value`; ``exact=False`` the matrix NSB
@@ -175,17 +191,18 @@ class Task:
         r, c, v, m = self._coo(s, bool(exact))
         return sparse.csr_array((v, (r, c)), shape=(m, 2 * self._n(s)))
 
-    def jacobian_entries(self, p, exact: bool = True):
+    def jacobian_entries(self, p: ArrayLike, exact: bool = True
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
         """Nonzero entries of :meth:`sparse_jacobian` as plain arrays ``(rows, cols, values, m)``
         (no SciPy object: the cheap form the residual projection uses every step)."""
         return self._coo(self._prepare(as_positions(p)), bool(exact))
 
-    def null_basis(self, p):
+    def null_basis(self, p: ArrayLike) -> np.ndarray | None:
         """Orthonormal basis (2n, q) of the null space of J for tasks whose rows span almost all
         of R^2n (so projecting onto their null space is cheaper through the basis), else None."""
         return None
 
-    def error(self, p, sigma_d, alive=None) -> np.ndarray:
+    def error(self, p: ArrayLike, sigma_d: ArrayLike, alive: ArrayLike | None = None) -> np.ndarray:
         """Task error sigma_d - sigma, shape (m,), or (B, m) for a batch (0 in rows that do
         not exist: dead robots, inactive obstacle rows)."""
         if np.ndim(p) == 3:
@@ -196,7 +213,8 @@ class Task:
         sig = self._value(s)
         return self._sigma_d(sigma_d, sig.shape[0], s) - sig
 
-    def velocity(self, p, sigma_d, sigma_d_dot=None, alive=None) -> np.ndarray:
+    def velocity(self, p: ArrayLike, sigma_d: ArrayLike, sigma_d_dot: ArrayLike | None = None,
+                 alive: ArrayLike | None = None) -> np.ndarray:
         """Task velocity (3.6): J^+ (sigma_d_dot + Lambda (sigma_d - sigma)), shape (n, 2) in m/s,
         or (B, n, 2) for a batch (dead robots 0)."""
         if np.ndim(p) == 3:
@@ -204,7 +222,7 @@ class Task:
         single_only(alive)
         return self._velocity(self._prepare(as_positions(p)), sigma_d, sigma_d_dot)[0]
 
-    def null_project(self, p, v, alive=None) -> np.ndarray:
+    def null_project(self, p: ArrayLike, v: ArrayLike, alive: ArrayLike | None = None) -> np.ndarray:
         """Project velocities into the task's null space: (I - J^+ J) v, shape (n, 2), or
         (B, n, 2) for a batch (dead robots' entries pass through)."""
         if np.ndim(p) == 3:
@@ -794,7 +812,7 @@ class RigidFormation(_TwoRowsPerRobot, Task):
         n = s.n
         return np.kron(np.eye(n) - np.full((n, n), 1.0 / n), np.eye(2))
 
-    def null_basis(self, p):
+    def null_basis(self, p: ArrayLike) -> np.ndarray:
         """The common translations, (2n, 2) orthonormal: N(J_f) = span(1 (x) I_2) / sqrt(n)."""
         n = as_positions(p).shape[0]
         return np.tile(np.eye(2), (n, 1)) / np.sqrt(n)
@@ -889,7 +907,7 @@ class Circle(Task):
     scalar_sigma_ok = True
     per_vehicle = True
 
-    def __init__(self, center=(0.0, 0.0), gain=1.0, **kwargs):
+    def __init__(self, center: ArrayLike = (0.0, 0.0), gain: ArrayLike = 1.0, **kwargs: Any):
         super().__init__(gain, **kwargs)
         self.center = center
 
@@ -899,7 +917,7 @@ class Circle(Task):
         return self._center if self._center_b is None else self._center_b
 
     @center.setter
-    def center(self, c):
+    def center(self, c: ArrayLike) -> None:
         self._center, self._center_b = _as_points_or_point(c, "center")
 
     @staticmethod
@@ -988,7 +1006,7 @@ class Perimeter(Task):
 
     scalar_sigma_ok = True
 
-    def __init__(self, target=(0.0, 0.0), gain=1.0, **kwargs):
+    def __init__(self, target: ArrayLike = (0.0, 0.0), gain: ArrayLike = 1.0, **kwargs: Any):
         super().__init__(gain, **kwargs)
         self.target = target
 
@@ -998,7 +1016,7 @@ class Perimeter(Task):
         return self._target if self._target_b is None else self._target_b
 
     @target.setter
-    def target(self, c):
+    def target(self, c: ArrayLike) -> None:
         self._target, self._target_b = _as_points_or_point(c, "target")
 
     @staticmethod
@@ -1085,6 +1103,191 @@ class Perimeter(Task):
         return _bf(vz - s.row * (jv * s.inv)[:, None])
 
 
+class Sides(Task):
+    r"""Each side of the polygon of the robots ordered by angle around ``target`` (escort window).
+
+    One row per robot: :math:`\sigma_i = |p_i - p_{\pi(i)}|`, :math:`\pi(i)` the robot before
+    robot i in angle order around the target (as :class:`Perimeter` orders them), so ``sigma_d``
+    is the escape window ``l`` for every row (a scalar is broadcast). Unlike the perimeter, whose
+    gradient vanishes at the regular polygon (an extremum of the total length for a given radius),
+    every side is driven to ``l`` directly, so the convergence is first order.
+
+    Row i is :math:`u_i^T` on robot i's columns and :math:`-u_i^T` on robot :math:`\pi(i)`'s,
+    :math:`u_i` the unit vector of the side. In angle order, :math:`J J^T` is cyclic tridiagonal
+    (2 on the diagonal, :math:`-u_j \cdot u_{j-1}` between consecutive sides), so the
+    pseudo-inverse :math:`J^T (J J^T)^{-1}` is one O(n) bordered LDL^T solve; a pivot below
+    ``damping_eps**2`` gets the variable damping of the module docstring (each pivot is at least
+    the smallest eigenvalue of :math:`J J^T`, so away from singularities the solve is exact).
+    Singular at coincident robots (a zero row) and collinear polygons. Value shape (n,); for n = 2
+    both rows are the same segment.
+    """
+
+    scalar_sigma_ok = True
+
+    def __init__(self, target: ArrayLike = (0.0, 0.0), gain: ArrayLike = 1.0, **kwargs: Any):
+        super().__init__(gain, **kwargs)
+        self.target = target
+
+    @property
+    def target(self) -> np.ndarray:
+        """Point the robots are ordered around, (2,) in m, or one per env (B, 2) (set by copy)."""
+        return self._target if self._target_b is None else self._target_b
+
+    @target.setter
+    def target(self, c: ArrayLike) -> None:
+        self._target, self._target_b = _as_points_or_point(c, "target")
+
+    @staticmethod
+    def sigma_d_for_window(window: float, n: int) -> np.ndarray:
+        """sigma_d = l for every side, shape (n,)."""
+        return np.full(n, float(window))
+
+    # the single path is the batch of one env (the same floats)
+    def _prepare(self, p):
+        return self._prepare_b(p[None], np.ones((1, p.shape[0]), dtype=bool), {})
+
+    @staticmethod
+    def _n(s):
+        return s.n
+
+    def _value(self, s):
+        return self._value_b(s)[0]
+
+    def _pinv(self, s, x):
+        return self._pinv_b(s, x[None]).reshape(s.n, 2).copy()
+
+    def _null(self, s, v):
+        return self._null_b(s, np.ascontiguousarray(v)[None]).reshape(s.n, 2).copy()
+
+    def _edges(self, s):
+        """(head robot, tail robot, u (2,)) of every side of the single env."""
+        k = int(s.k[0, 0])
+        order = s.order[0]
+        m = int(s.g.count[0])
+        for j in range(m):
+            yield order[j], order[(j - 1) % k], (s.u[0, j].real, s.u[0, j].imag)
+
+    def _jacobian(self, s):
+        J = np.zeros((s.n, 2 * s.n))
+        for h, t, (ux, uy) in self._edges(s):
+            J[h, 2 * h:2 * h + 2] += (ux, uy)
+            J[h, 2 * t:2 * t + 2] -= (ux, uy)
+        return J
+
+    def _coo(self, s, exact):
+        r, c, v = [], [], []
+        for h, t, (ux, uy) in self._edges(s):
+            if h == t:  # one robot: the side is 0
+                continue
+            r += [h] * 4
+            c += [2 * h, 2 * h + 1, 2 * t, 2 * t + 1]
+            v += [ux, uy, -ux, -uy]
+        return np.array(r, dtype=np.intp), np.array(c, dtype=np.intp), np.array(v), s.n
+
+    # batches: each env's polygon joins its alive robots in angle order (the dead sort last).
+    # The solve runs in "slots": corners 0..k-2 at slots 0..k-2, the last corner at slot n-1 (the
+    # border of the cyclic system), the n - k missing rows at slots k-1..n-2 (decoupled, 0).
+    def _prepare_b(self, p, alive, shared):
+        g = _batch(p, alive, shared)
+        B, n = g.B, g.n
+        rel = g.z - _batch_point(self._target, self._target_b, B, "target")
+        ang = np.arctan2(rel.imag, rel.real)
+        if not g.full:
+            ang = np.where(alive, ang, np.inf)
+        order = np.argsort(ang, axis=1, kind="stable")  # alive robots first, by angle
+        q = np.take_along_axis(g.z, order, axis=1)
+        j = np.arange(n)
+        cnt = g.count.astype(np.intp)[:, None]
+        k = np.maximum(cnt, 1)
+        prev, nxt = (j - 1) % k, (j + 1) % k
+        corner = j < cnt
+        side = q - np.take_along_axis(q, prev, axis=1)  # side_j = p_kj - p_kj-1
+        if not g.full:
+            side = np.where(corner, side, 0.0)
+        length = np.sqrt(_zdot(side, side))
+        u = np.zeros((B, n), dtype=np.complex128)
+        pos = length > 0
+        np.divide(side.real, length, out=u.real, where=pos)
+        np.divide(side.imag, length, out=u.imag, where=pos)
+        a = 2.0 * _zdot(u, u)  # |row_j|^2: 2, or 0 for a zero side
+        b = -_zdot(u, np.take_along_axis(u, prev, axis=1))  # (J J^T)_{j, j-1}
+        slot = np.where(j < k - 1, j, np.where(j == k - 1, n - 1, j - 1))
+        A = np.ones((B, n))
+        np.put_along_axis(A, slot, np.where(corner, a, 1.0), axis=1)
+        # chain couplings C_s between slots s, s + 1 (corners s + 1 <= k - 2), border W_s to n - 1
+        C = np.where(j[1:] <= k - 2, b[:, 1:], 0.0) if n > 1 else np.zeros((B, 0))
+        W = np.zeros((B, max(n - 1, 0)))
+        if n > 1:
+            two = cnt[:, 0] >= 2
+            W[:, 0] += np.where(two, b[:, 0], 0.0)
+            last = np.take_along_axis(b, np.maximum(k - 1, 0), axis=1)[:, 0]
+            rows = np.flatnonzero(two)
+            W[rows, (k[rows, 0] - 2)] += last[rows]
+        # bordered LDL^T with damped pivots (O(n)): multipliers F, border G, damped 1 / pivots
+        inv = np.empty((B, n))
+        F, G = np.zeros_like(C), np.zeros_like(W)
+        D, dlast = A.copy(), A[:, n - 1].copy()
+        for s_ in range(n - 1):
+            inv[:, s_] = self._inv_sq_b(D[:, s_])
+            G[:, s_] = W[:, s_] * inv[:, s_]
+            dlast -= W[:, s_] * G[:, s_]
+            if s_ < n - 2:
+                F[:, s_] = C[:, s_] * inv[:, s_]
+                D[:, s_ + 1] -= C[:, s_] * F[:, s_]
+                W[:, s_ + 1] -= F[:, s_] * W[:, s_]
+        inv[:, n - 1] = self._inv_sq_b(np.maximum(dlast, 0.0))
+        length_r = np.zeros((B, n))
+        np.put_along_axis(length_r, order, length, axis=1)
+        return _BState(g, order=order, k=k, prev=prev, nxt=nxt, corner=corner, u=u,
+                       slot=slot, C=C, W=W, F=F, G=G, inv=inv, length=length_r)
+
+    def _m_b(self, s):
+        return s.n
+
+    def _rows_b(self, s):
+        return s.g.rows_robot(1)
+
+    def _value_b(self, s):
+        return s.length.copy()
+
+    def _solve(self, s, x):
+        """(J J^T)^{-1} x for x (B, n) in angle order, the same order out (0 past the corners)."""
+        n = s.n
+        y = np.zeros_like(x)
+        np.put_along_axis(y, s.slot, np.where(s.corner, x, 0.0), axis=1)
+        for j in range(n - 1):
+            y[:, n - 1] -= s.G[:, j] * y[:, j]
+            if j < n - 2:
+                y[:, j + 1] -= s.F[:, j] * y[:, j]
+        z = np.empty_like(y)
+        z[:, n - 1] = y[:, n - 1] * s.inv[:, n - 1]
+        for j in range(n - 2, -1, -1):
+            r = y[:, j] - s.W[:, j] * z[:, n - 1]
+            if j < n - 2:
+                r -= s.C[:, j] * z[:, j + 1]
+            z[:, j] = r * s.inv[:, j]
+        return np.where(s.corner, np.take_along_axis(z, s.slot, axis=1), 0.0)
+
+    def _jt(self, s, z):
+        """J^T z for z (B, n) in angle order: robot k_j gets z_j u_j - z_j+1 u_j+1."""
+        w = z * s.u
+        out = w - np.take_along_axis(w, s.nxt, axis=1)
+        out = np.where(s.corner, out, 0.0)
+        v = np.empty_like(out)
+        np.put_along_axis(v, s.order, out, axis=1)
+        return v
+
+    def _pinv_b(self, s, x):
+        xs = np.take_along_axis(np.asarray(x, dtype=np.float64), s.order, axis=1)
+        return _bf(self._jt(s, self._solve(s, xs)))
+
+    def _null_b(self, s, v):
+        vz = _bz(v)
+        q = np.take_along_axis(vz, s.order, axis=1)
+        jv = _zdot(s.u, q - np.take_along_axis(q, s.prev, axis=1))
+        return _bf(vz - self._jt(s, self._solve(s, np.where(s.corner, jv, 0.0))))
+
+
 class MoveToGoal(_TwoRowsPerRobot, Task):
     r"""Move to goal (3.4.2): :math:`\sigma = p`, :math:`J = I`, so :math:`v = \dot p_d + \Lambda(p_d - p)`.
 
@@ -1114,7 +1317,7 @@ class MoveToGoal(_TwoRowsPerRobot, Task):
     def _jacobian(self, p):
         return np.eye(p.size)
 
-    def null_basis(self, p):
+    def null_basis(self, p: ArrayLike) -> np.ndarray:
         """J = I: the null space is {0}, basis (2n, 0)."""
         return np.zeros((as_positions(p).size, 0))
 

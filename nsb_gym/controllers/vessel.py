@@ -632,7 +632,7 @@ class BacksteppingController:
             self._zeta1 = np.where(new, 0.0, self._zeta1)
             self._psi_ref = np.where(new & np.isnan(self._psi_ref), psi, self._psi_ref)
             self._started = np.ones(self.shape, dtype=bool)
-        new = new if new.any() else False
+        fresh: np.ndarray | bool = new if new.any() else False
 
         # actuation mode (the switch rule of "auto" uses the measured surge speed)
         if self.actuation == "full":
@@ -645,7 +645,7 @@ class BacksteppingController:
         # references: psi_NSB = chi_NSB - beta, a = U_NSB (cos beta, sin beta); hold rule (5.1.5)
         measured = np.where(np.hypot(u, v) < self.min_speed, 0.0, np.arctan2(v, u))
         gain = 1.0 - math.exp(-dt / self.sideslip_time_constant)
-        self._beta_f = np.where(new, measured,
+        self._beta_f = np.where(fresh, measured,
                                 self._beta_f + gain * wrap_angle(measured - self._beta_f))
         beta = self._beta_ref
         if np.isnan(beta).any():

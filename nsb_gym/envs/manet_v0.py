@@ -7,15 +7,24 @@ B = 1 views (:mod:`nsb_gym.envs.core.views`). The agents are the antennas; the r
 scripted slot (its own NSB stack) unless ``robot_agent=True``.
 """
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from .core.api import vector_api
 from .core.views import single_api
 from .missions.manet import ManetBatch
 
+if TYPE_CHECKING:
+    from .core.batch_sim import BatchSim
+
 
 class _VectorState:
     """MANET's typed state on the batched env."""
+
+    if TYPE_CHECKING:  # given by the env class it mixes into
+        scenario: ManetBatch
+        sim: BatchSim
 
     @property
     def robot_position(self) -> np.ndarray:
@@ -30,6 +39,9 @@ class _VectorState:
 
 class _SingleState:
     """MANET's typed state on the single envs."""
+
+    if TYPE_CHECKING:  # given by the view class it mixes into: the B = 1 batched env
+        _vec: _VectorState
 
     @property
     def robot_position(self) -> np.ndarray:

@@ -7,8 +7,10 @@ this dict; adding a mission is one line here plus its module.
 from __future__ import annotations
 
 import importlib
+from types import ModuleType
 
-__all__ = ["MISSIONS", "GYM_IDS", "BATCHED", "BATCH_ONLY", "load", "register_all"]
+__all__ = ["MISSIONS", "GYM_IDS", "BATCHED", "BATCH_ONLY", "SINGLE_ROBOT", "load",
+           "register_all"]
 
 #: mission name -> Gymnasium id (the module is ``nsb_gym.envs.<name>_v0``)
 MISSIONS = {
@@ -18,17 +20,21 @@ MISSIONS = {
     "escort": "nsb_gym/Escort-v0",
     "vessel_fleet": "nsb_gym/VesselFleet-v0",
     "manet": "nsb_gym/Manet-v0",
+    "move_to_goal": "nsb_gym/MoveToGoal-v0",
+    "kick_to_goal": "nsb_gym/KickToGoal-v0",
 }
 GYM_IDS = {v: k for k, v in MISSIONS.items()}
 #: missions whose module has the native batched ``VectorEnv`` (``gym.make_vec``'s
 #: ``vector_entry_point``); the others vectorize through Gymnasium's sync vector env
 BATCHED = ("barycenter_variance", "rigid_formation", "circular_formation", "escort", "vessel_fleet",
-           "manet")
+           "manet", "move_to_goal", "kick_to_goal")
 #: missions built on the batched core only: their single envs are B = 1 views of it
-BATCH_ONLY = ("vessel_fleet", "manet")
+BATCH_ONLY = ("vessel_fleet", "manet", "move_to_goal", "kick_to_goal")
+#: missions of one robot (thesis chapter 3): their configs refuse ``n_robots`` other than 1
+SINGLE_ROBOT = ("move_to_goal", "kick_to_goal")
 
 
-def load(name: str):
+def load(name: str) -> ModuleType:
     """The ``<name>_v0`` module of mission ``name``."""
     if name not in MISSIONS:
         raise ValueError(f"unknown mission {name!r}; expected one of {sorted(MISSIONS)}")

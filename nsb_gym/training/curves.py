@@ -4,7 +4,9 @@ The curve is the return of the training episodes (``monitor.csv``: the exploring
 per episode of an entry, so a shared-policy run logs each env's team return once per robot)
 against the agent steps, as the median and interquartile band over bins of steps. The reference
 lines are the NSB expert (the zero residual) on seeds 0..15 of the same mission, and with
-``ideal`` NSB on the ideal variant, so the gap the residual is meant to close is on the figure.
+``ideal`` NSB on the ideal variant, so the gap the residual is meant to close is on the figure:
+each the median return over those seeds, with its interquartile band. Evaluations during training
+(``eval/evaluations.npz``) are drawn as their median over the episodes with IQR bars.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ import os
 
 import numpy as np
 
-__all__ = ["learning_curve", "read_monitor"]
+__all__ = ["learning_curve", "curve_figure", "read_monitor"]
 
 
 def read_monitor(path):
@@ -24,26 +26,77 @@ def read_monitor(path):
     return (np.array([float(r["r"]) for r in rows]), np.array([int(r["l"]) for r in rows]))
 
 
-def _nsb_return(spec, variant=None, seeds=16):
+def _nsb_returns(spec, variant=None, seeds=16):
+    """NSB's episode returns (seeds,) on seeds 0 .. seeds - 1 of ``spec``'s mission."""
     from .batch_eval import run_batch
 
     kw = dict(spec.get("env_kwargs", {}))
     if variant is not None:
         kw["variant"] = variant
     eps = run_batch("nsb", dict(spec, env_kwargs=kw, residual=None), list(range(seeds)))
-    return float(np.mean([np.sum(e.rewards) for e in eps]))
+    return np.array([np.sum(e.rewards) for e in eps], float)
+
+
+def curve_figure(table, spec, references, ideal=None, evaluations=None):
+    """The learning-curve figure (a matplotlib ``Figure``).
+
+    Args:
+        table: rows (agent steps, q25, median, q75, episodes) of the training returns' bins.
+        spec: the run spec (``env``, ``env_kwargs``, ``algo``, ``multiagent``).
+        references: name -> the NSB returns over the reference seeds: ``"nsb"`` (the zero
+            residual) and, with ``ideal``, ``"nsb_<ideal>"``; each drawn as its median line and
+            interquartile band.
+        evaluations: (timesteps (k,), returns (k, episodes)) of the evaluations during training.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = np.asarray(table, float).reshape(-1, 5)
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    ax.fill_between(t[:, 0], t[:, 1], t[:, 3], alpha=0.25, color="C0",
+                    label="training episodes, IQR")
+    ax.plot(t[:, 0], t[:, 2], color="C0", label="training episodes, median")
+    if evaluations is not None and len(evaluations[0]):
+        steps, r = (np.asarray(a, float) for a in evaluations)
+        r = r.reshape(len(steps), -1)
+        q25, med, q75 = np.percentile(r, [25, 50, 75], axis=1)
+        ax.errorbar(steps, med, yerr=[med - q25, q75 - med], fmt="s-", color="C2", ms=3,
+                    capsize=2, lw=1, label=f"evaluation (deterministic, {r.shape[1]} episodes): "
+                                           "median, IQR bars")
+    looks = {"nsb": ("k", "--", "NSB expert = zero residual")}
+    if ideal is not None:
+        looks[f"nsb_{ideal}"] = ("C3", ":", f"NSB on the ideal variant ({ideal})")
+    for k, v in references.items():
+        c, ls, text = looks.get(k, ("C4", "-.", k))
+        q25, med, q75 = np.percentile(np.asarray(v, float), [25, 50, 75])
+        ax.axhspan(q25, q75, color=c, alpha=0.08, lw=0)
+        ax.axhline(med, color=c, ls=ls, lw=1.4,
+                   label=f"{text}: median, IQR band (seeds 0-{len(v) - 1})")
+    variant = spec.get("env_kwargs", {}).get("variant", "default")
+    ax.set_title(f"{spec['env']} ({variant}): {spec.get('algo', 'ppo')}, "
+                 f"{'shared policy' if spec.get('multiagent') else 'centralized'}", fontsize=9)
+    ax.set_xlabel("agent steps (count)" if spec.get("multiagent") else "env steps (count)")
+    ax.set_ylabel("episode return (team reward summed, dimensionless)")
+    ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    return fig
 
 
 def learning_curve(out, spec, ideal=None, n_robots=1, bins=40, progress=False) -> dict:
     """Write ``out/curve.png`` and ``out/curve.csv`` from ``out/monitor.csv``; returns the NSB
-    references and the last bin's median (a dict for ``summary.json``)."""
+    references (median returns over seeds 0-15, and their interquartile ranges) and the last
+    bin's median (a dict for ``summary.json``)."""
     ret, length = read_monitor(os.path.join(out, "monitor.csv"))
     if progress:
         print("learning curve: NSB reference on seeds 0-15 ...", flush=True)
-    ref = {"nsb": _nsb_return(spec)}
+    refs = {"nsb": _nsb_returns(spec)}
     if ideal is not None:
-        ref[f"nsb_{ideal}"] = _nsb_return(spec, ideal)
-    res = {"reference": ref, "episodes": int(ret.size)}
+        refs[f"nsb_{ideal}"] = _nsb_returns(spec, ideal)
+    ref = {k: float(np.median(v)) for k, v in refs.items()}
+    iqr = {k: [float(q) for q in np.percentile(v, [25, 75])] for k, v in refs.items()}
+    res = {"reference": ref, "reference_iqr": iqr, "episodes": int(ret.size)}
     if ret.size == 0:
         return res
     steps = np.cumsum(length)
@@ -58,35 +111,20 @@ def learning_curve(out, spec, ideal=None, n_robots=1, bins=40, progress=False) -
         w = csv.writer(f)
         w.writerow(["agent_steps", "q25", "median", "q75", "episodes"])
         w.writerows(table)
-        for k, v in ref.items():
-            w.writerow([f"# {k} return (seeds 0-15)", v, "", "", ""])
+        for k, v in refs.items():
+            w.writerow([f"# {k} return (seeds 0-{v.size - 1}): q25, median, q75, episodes",
+                        iqr[k][0], ref[k], iqr[k][1], v.size])
     res["last_median"] = table[-1][2]
+    ev = os.path.join(out, "eval", "evaluations.npz")
+    evals = None
+    if os.path.exists(ev):
+        d = np.load(ev)
+        evals = (d["timesteps"], d["results"])
     try:
-        import matplotlib
-
-        matplotlib.use("Agg")
+        fig = curve_figure(table, spec, refs, ideal, evals)
         import matplotlib.pyplot as plt
     except ImportError:
         return res
-    t = np.array(table)
-    fig, ax = plt.subplots(figsize=(7, 4.2))
-    ax.fill_between(t[:, 0], t[:, 1], t[:, 3], alpha=0.25, color="C0", label="training episodes, IQR")
-    ax.plot(t[:, 0], t[:, 2], color="C0", label="training episodes, median")
-    ev = os.path.join(out, "eval", "evaluations.npz")
-    if os.path.exists(ev):
-        d = np.load(ev)
-        ax.plot(d["timesteps"], d["results"].mean(axis=1), "o-", color="C2", ms=3,
-                label="evaluation (deterministic)")
-    ax.axhline(ref["nsb"], color="k", ls="--", label="NSB expert (zero residual)")
-    if ideal is not None:
-        ax.axhline(ref[f"nsb_{ideal}"], color="C3", ls=":", label=f"NSB on the ideal variant ({ideal})")
-    variant = spec.get("env_kwargs", {}).get("variant", "default")
-    ax.set_title(f"{spec['env']} ({variant}): {spec.get('algo', 'ppo')}, "
-                 f"{'shared policy' if spec.get('multiagent') else 'centralized'}", fontsize=9)
-    ax.set_xlabel("agent steps" if spec.get("multiagent") else "env steps")
-    ax.set_ylabel("episode return (team reward)")
-    ax.legend(fontsize=7, loc="lower right")
-    fig.tight_layout()
     fig.savefig(os.path.join(out, "curve.png"), dpi=110)
     plt.close(fig)
     return res

@@ -6,6 +6,7 @@ trained PPO runs (residual null-projected or not, from scratch).
 
     results.md    the table (mean and 95 % interval over episodes)   results.csv  the same, CSV
     episodes.csv  one row per method and episode                     figure.png   matplotlib summary
+                  (:func:`evaluation_figure`)
     side_by_side.gif  NSB (left) vs the first model (right) on the first seed
 
 Metrics per episode:
@@ -31,10 +32,12 @@ import csv
 import json
 import os
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
-__all__ = ["build_parser", "evaluate", "main", "run_episode", "mean_ci95", "EXPERTS"]
+__all__ = ["build_parser", "evaluate", "main", "run_episode", "mean_ci95", "EXPERTS",
+           "evaluation_figure", "figure_title", "seed_text", "task_error_unit"]
 
 EXPERTS = ("nsb", "layered", "motor_schema")
 
@@ -277,7 +280,59 @@ def _write_csv(path, rows):
         w.writerows(rows)
 
 
-def _figure(path, episodes, summary):
+#: units of the task errors that are not in metres (the others are distances, m)
+TASK_UNITS = {"variance": "m^2", "swaps_left": "swaps"}
+
+
+def task_error_unit(name: str) -> str:
+    """The unit of task error ``name`` (m unless :data:`TASK_UNITS` says otherwise)."""
+    return TASK_UNITS.get(name, "m")
+
+
+def seed_text(seeds) -> str:
+    """Seeds as ranges: ``[0, 1, 2, 5]`` -> ``"0-2, 5"``."""
+    seeds = sorted(int(x) for x in seeds)
+    runs: list[list[int]] = []  # [first, last] of each run of consecutive seeds
+    for x in seeds:
+        if runs and x == runs[-1][1] + 1:
+            runs[-1][1] = x
+        else:
+            runs.append([x, x])
+    return ", ".join(str(a) if a == b else f"{a}-{b}" for a, b in runs)
+
+
+def figure_title(env_id, env_kwargs, seeds) -> str:
+    """``"<mission> (<variant>), <N> episodes, seeds <A-B>"`` (the default variant named)."""
+    from ..envs.registry import GYM_IDS, load
+
+    mission = GYM_IDS.get(env_id, env_id)
+    variant = (env_kwargs or {}).get("variant")
+    if not variant and mission in GYM_IDS.values():
+        variant = load(mission).GymEnv.scenario_cls.config_cls.VARIANTS[0]
+    n = len(seeds)
+    return (f"{mission} ({variant or 'default'}), {n} episode{'s' * (n != 1)}, "
+            f"seed{'s' * (n != 1)} {seed_text(seeds)}")
+
+
+def _styles(methods) -> dict:
+    """One (colour, line style, marker, hatch) per method, the same in every panel: NSB solid
+    black, the zero residual dashed orange with circles (it retraces NSB, so both show)."""
+    fixed = {"nsb": ("k", "-", None, ""), "zero_residual": ("C1", "--", "o", "//"),
+             "nsb_ideal": ("C3", ":", "^", "..")}
+    free = iter([("C0", "-", None, ""), ("C2", "-.", "s", ""), ("C4", (0, (5, 1)), "D", ""),
+                 ("C5", (0, (3, 1, 1, 1)), "v", ""), ("C6", "-", "x", ""), ("C7", "-.", "+", ""),
+                 ("C8", "--", "*", ""), ("C9", ":", "p", "")] * 4)
+    keys = ("color", "ls", "marker", "hatch")
+    return {m: dict(zip(keys, fixed[m] if m in fixed else next(free))) for m in methods}
+
+
+def evaluation_figure(episodes, summary, title="", primary=None):
+    """The evaluation figure (a matplotlib ``Figure``): a) the return per episode as a box plot
+    by method (median, IQR box, 1.5 IQR whiskers, mean as a diamond), b) the ``primary`` task
+    error (default: the first task that is not obstacle avoidance) against time, median over the
+    seeds with the interquartile band, c) the collisions per episode, mean with the Student t
+    95 % interval over the seeds (the table's, clipped at 0). ``title`` is the figure's title
+    (:func:`figure_title`)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -285,27 +340,69 @@ def _figure(path, episodes, summary):
 
     methods = [d["method"] for d in summary]
     names = list(episodes[0].errors[0])
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
+    key = primary[6:] if primary and primary.startswith("final_") else primary
+    if key is None:
+        key = next((k for k in names if k != "obstacle"), names[0])
+    st = _styles(methods)
+    x = np.arange(len(methods))
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.6))
     ax = axes[0]
-    ax.bar(range(len(methods)), [d["return_mean"] for d in summary],
-           yerr=[0 if not np.isfinite(d["return_ci95"]) else d["return_ci95"] for d in summary])
-    ax.set_xticks(range(len(methods)), methods, rotation=30, ha="right")
-    ax.set_title("return (mean, 95 % CI)")
+    rets = [[float(np.sum(e.rewards)) for e in episodes if e.method == m] for m in methods]
+    box = ax.boxplot(rets, positions=x, widths=0.6, patch_artist=True, showmeans=True,
+                     meanprops=dict(marker="D", markerfacecolor="w", markeredgecolor="k", ms=4),
+                     medianprops=dict(color="k"))
+    for patch, m in zip(box["boxes"], methods, strict=True):
+        patch.set(facecolor=st[m]["color"], alpha=0.45, hatch=st[m]["hatch"])
+    ax.set_xticks(x, methods, rotation=30, ha="right")
+    ax.set_xlabel("method")
+    ax.set_ylabel("episode return (sum of rewards, dimensionless)")
+    ax.set_title("a) return per episode (median, IQR, 1.5 IQR whiskers; diamond: mean)",
+                 fontsize=9)
     ax = axes[1]
-    key = names[-1]
+    unit = task_error_unit(key)
+    positive = True
     for m in methods:
         eps = [e for e in episodes if e.method == m]
         k = min(len(e.times) for e in eps)
-        ax.plot(eps[0].times[:k], np.mean([[x[key] for x in e.errors[:k]] for e in eps], 0), label=m)
-    ax.set_yscale("log")
-    ax.set_xlabel("t (s)")
-    ax.set_title(f"{key} error (mean over episodes)")
+        v = np.array([[row[key] for row in e.errors[:k]] for e in eps])
+        q25, med, q75 = np.percentile(v, [25, 50, 75], axis=0)
+        t = np.asarray(eps[0].times[:k])
+        s_ = st[m]
+        ax.fill_between(t, q25, q75, color=s_["color"], alpha=0.15, lw=0)
+        ax.plot(t, med, color=s_["color"], ls=s_["ls"], marker=s_["marker"], ms=4,
+                markevery=max(1, k // 12), label=f"{m} (n = {len(eps)})")
+        positive = positive and bool((q25 > 0).all())
+    if positive:
+        ax.set_yscale("log")
+    else:
+        ax.set_yscale("symlog", linthresh=1e-3)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel(f"{key} error [{unit}]")
+    ax.set_title(f"b) {key} error, median over seeds (band: IQR)", fontsize=9)
     ax.legend(fontsize=7)
     ax = axes[2]
-    ax.bar(range(len(methods)), [d["collisions_mean"] for d in summary])
-    ax.set_xticks(range(len(methods)), methods, rotation=30, ha="right")
-    ax.set_title("collisions per episode")
+    mean = np.array([d["collisions_mean"] for d in summary])
+    half = np.array([d["collisions_ci95"] if np.isfinite(d["collisions_ci95"]) else 0.0
+                     for d in summary])
+    ax.bar(x, mean, yerr=[np.minimum(half, mean), half], capsize=4, alpha=0.6,
+           color=[st[m]["color"] for m in methods], error_kw=dict(ecolor="k", lw=1))
+    for patch, m in zip(ax.patches, methods, strict=True):
+        patch.set_hatch(st[m]["hatch"])
+    ax.set_xticks(x, methods, rotation=30, ha="right")
+    ax.set_xlabel("method")
+    ax.set_ylabel("collisions per episode [count]")
+    ax.set_title("c) collisions, mean and Student t 95 % CI over seeds (clipped at 0)",
+                 fontsize=9)
+    if title:
+        fig.suptitle(title)
     fig.tight_layout()
+    return fig
+
+
+def _figure(path, episodes, summary, title="", primary=None):
+    fig = evaluation_figure(episodes, summary, title, primary)
+    import matplotlib.pyplot as plt
+
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
@@ -327,7 +424,7 @@ def parse_seeds(text: str) -> list:
         lo, hi = (int(parts[0]), int(parts[-1])) if len(parts) in (1, 2) else (None, None)
     except ValueError:
         lo = hi = None
-    if lo is None or hi < lo or lo < 0:
+    if lo is None or hi is None or hi < lo or lo < 0:
         raise ValueError(f"seeds: expected 'A-B' with 0 <= A <= B (or one seed 'A'), got {text!r}")
     return list(range(lo, hi + 1))
 
@@ -412,11 +509,13 @@ def evaluate(env_id=None, models=(), episodes=5, out="eval_out", seed=100_000, m
 
     rule_pols = [make_rule(r, env_id, env_kwargs, project, residual)
                  for r in rules for project in ("null", "none")]
-    labels, seen = [], {}
+    labels: list[str] = []
+    seen: dict[str, int] = {}
     for p in policies:
         seen[p.label] = seen.get(p.label, 0) + 1
         labels.append(p.label if seen[p.label] == 1 else f"{p.label}_{seen[p.label]}")
-    jobs = [(m, None, spec, m) for m in base]
+    # (label, policy: None for an expert, else a model or a rule with act(obs), spec, method)
+    jobs: list[tuple[str, Any, dict, str]] = [(m, None, spec, m) for m in base]
     if ideal is not None:
         jobs.append(("nsb_ideal", None, dict(spec, env_kwargs=dict(env_kwargs, variant=ideal)), "nsb"))
     jobs += [(r.label, r, spec, r.label) for r in rule_pols]
@@ -452,7 +551,8 @@ def evaluate(env_id=None, models=(), episodes=5, out="eval_out", seed=100_000, m
     _write_csv(os.path.join(out, "episodes.csv"), rows)
     files = ["results.md", "results.csv", "episodes.csv"]
     try:
-        _figure(os.path.join(out, "figure.png"), eps, summary)
+        _figure(os.path.join(out, "figure.png"), eps, summary,
+                figure_title(env_id, env_kwargs, seeds), primary)
         files.append("figure.png")
     except ImportError:
         pass

@@ -187,7 +187,7 @@ def train(args) -> dict:
     import stable_baselines3 as sb3
     import torch
     from stable_baselines3 import PPO
-    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
+    from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
     from stable_baselines3.common.vec_env import VecNormalize
 
     from .common import label_of, make_vec_env
@@ -210,6 +210,7 @@ def train(args) -> dict:
         from stable_baselines3 import SAC
 
         batch = args.sac_batch_size
+        model: SAC | PPO
         model = SAC("MlpPolicy", venv, learning_rate=args.learning_rate, buffer_size=args.buffer_size,
                     learning_starts=args.learning_starts, batch_size=batch, tau=args.tau,
                     gamma=args.gamma, train_freq=args.train_freq, gradient_steps=args.gradient_steps,
@@ -226,7 +227,7 @@ def train(args) -> dict:
                     tensorboard_log=tb, verbose=0)
     if args.warm_start:
         _warm_start(model, venv, args.warm_start)
-    callbacks = []
+    callbacks: list[BaseCallback] = []
     eval_seed = args.seed + 10_000
     reference = None
     if args.eval_freq > 0:

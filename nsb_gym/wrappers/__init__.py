@@ -6,6 +6,8 @@ batched env, centralized or one entry per robot) need the ``train`` extra (stabl
 and are imported on first use.
 """
 
+from typing import Any
+
 from .residual import (
     PROJECTIONS,
     SATURATIONS,
@@ -23,7 +25,7 @@ __all__ = ["ResidualNSB", "ResidualNSBParallel", "ResidualNSBVector", "ResidualC
            "SafetyGymnasiumVectorWrapper"]
 
 
-def __getattr__(name):
+def __getattr__(name: str) -> Any:
     if name in ("SharedPolicyVecEnv", "BatchedVecEnv"):
         from .._extras import require
 

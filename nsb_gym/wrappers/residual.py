@@ -34,11 +34,14 @@ version).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any, SupportsFloat, cast
+
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
-from gymnasium.vector import AutoresetMode, VectorWrapper
+from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
 from gymnasium.vector.utils import batch_space
+from numpy.typing import ArrayLike
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 from ..controllers import METHODS, saturate
@@ -48,6 +51,11 @@ from ..controllers.projection import (
     projector_from_parts,
     task_part_of_state,
 )
+
+if TYPE_CHECKING:
+    from ..controllers.projection import BatchNullProjector
+    from ..envs.core.batch_sim import BatchSim
+    from ..envs.core.sim import MissionSim
 
 __all__ = ["ResidualNSB", "ResidualNSBParallel", "ResidualNSBVector", "ResidualCore",
            "ResidualBatchCore", "PROJECTIONS", "SATURATIONS"]
@@ -129,6 +137,11 @@ class _ExpertCore:
         self._cache_snap = None
         self._cache_expert = None
 
+    if TYPE_CHECKING:  # given by each subclass
+        @property
+        def sim(self) -> Any:
+            """The MissionSim or BatchSim the expert reads."""
+
     def expert(self) -> np.ndarray:
         """Expert actions ((B,) n_robots, 2) at the current measured state (cached per state)."""
         sim = self.sim
@@ -151,8 +164,9 @@ class ResidualCore(_ExpertCore):
         expert_method: expert the residual corrects: "nsb" (default), "layered" or "motor_schema".
     """
 
-    def __init__(self, mission, scale=0.3, project="null", levels=None, saturation="project",
-                 expert_method="nsb"):
+    def __init__(self, mission: Any, scale: float = 0.3, project: str = "null",
+                 levels: int | None = None, saturation: str = "project",
+                 expert_method: str = "nsb"):
         if not hasattr(mission, "sim") or not hasattr(mission, "scenario"):
             raise TypeError(f"expected an nsb_gym mission environment, got {type(mission).__name__}")
         self.mission = mission
@@ -164,7 +178,7 @@ class ResidualCore(_ExpertCore):
         return self.mission.n_robots
 
     @property
-    def sim(self):
+    def sim(self) -> MissionSim:
         """The mission's simulation core."""
         return self.mission.sim
 
@@ -194,7 +208,7 @@ class ResidualCore(_ExpertCore):
         ``levels`` highest-priority active tasks (default: all active tasks but the lowest)."""
         return self._protected()[0]
 
-    def command(self, residual):
+    def command(self, residual: ArrayLike) -> tuple[np.ndarray, dict[str, Any]]:
         """Applied command (n_robots, 2) for a residual (n_robots, 2) in [-1, 1], and a report."""
         sim = self.mission.sim
         residual = np.asarray(residual, dtype=np.float64)
@@ -256,8 +270,9 @@ class ResidualNSB(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         expert_in_obs: append the expert action to the observation.
     """
 
-    def __init__(self, env, scale=0.3, project="null", levels=None, saturation="project",
-                 expert_in_obs=True, expert_method="nsb"):
+    def __init__(self, env: gym.Env, scale: float = 0.3, project: str = "null",
+                 levels: int | None = None, saturation: str = "project",
+                 expert_in_obs: bool = True, expert_method: str = "nsb"):
         gym.utils.RecordConstructorArgs.__init__(
             self, scale=scale, project=project, levels=levels, saturation=saturation,
             expert_in_obs=expert_in_obs, expert_method=expert_method)
@@ -268,21 +283,21 @@ class ResidualNSB(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         n = self.core.n_robots
         self.action_space = spaces.Box(-1.0, 1.0, (2 * n,), np.float32)
         if self.expert_in_obs:
-            self.observation_space = _with_expert(env.observation_space, 2 * n)
-        self._report = None
+            self.observation_space = _with_expert(cast(spaces.Box, env.observation_space), 2 * n)
+        self._report: dict[str, Any] | None = None
 
     def _obs(self, obs):
         if not self.expert_in_obs:
             return obs
         return np.concatenate([obs, self.core.expert().reshape(-1).astype(np.float32)])
 
-    def reset(self, **kwargs):
+    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
         """Reset the inner env; the observation gains the expert action if ``expert_in_obs``."""
         obs, info = self.env.reset(**kwargs)
         self.core.n_broken = 0
         return self._obs(obs), info
 
-    def action(self, action):
+    def action(self, action: ArrayLike) -> np.ndarray:
         """The command (2 n,) float32 handed to the inner env for the residual ``action``."""
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (2 * self.core.n_robots,):
@@ -290,10 +305,11 @@ class ResidualNSB(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         u, self._report = self.core.command(a.reshape(-1, 2))
         return u.reshape(-1).astype(np.float32)
 
-    def step(self, action):
+    def step(self, action: ArrayLike) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         """Step with expert + residual; the report goes into ``info``."""
         obs, reward, terminated, truncated, info = self.env.step(self.action(action))
         rep = self._report
+        assert rep is not None  # set by action()
         self.core.n_broken += int(rep["projection_broken"])
         info = dict(info, **{k: (v.reshape(-1) if isinstance(v, np.ndarray) else v)
                              for k, v in rep.items()})
@@ -311,8 +327,9 @@ class ResidualNSBParallel(BaseParallelWrapper):
     ``null_violation``, ``projection_broken`` and ``saturated``.
     """
 
-    def __init__(self, env, scale=0.3, project="null", levels=None, saturation="project",
-                 expert_in_obs=True, expert_method="nsb"):
+    def __init__(self, env: Any, scale: float = 0.3, project: str = "null",
+                 levels: int | None = None, saturation: str = "project",
+                 expert_in_obs: bool = True, expert_method: str = "nsb"):
         super().__init__(env)
         self.core = _single_core(env.unwrapped, **_core_kwargs(scale, project, levels, saturation,
                                                                 expert_method))
@@ -325,11 +342,11 @@ class ResidualNSBParallel(BaseParallelWrapper):
             self._obs_spaces[a] = _with_expert(inner, 2) if self.expert_in_obs else inner
         self._act_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
 
-    def observation_space(self, agent):
+    def observation_space(self, agent: str) -> spaces.Space:
         """Inner observation space, plus 2 expert entries with ``expert_in_obs``."""
         return self._obs_spaces[agent]
 
-    def action_space(self, agent):
+    def action_space(self, agent: str) -> spaces.Space:
         """The residual, Box(-1, 1, (2,))."""
         return self._act_space
 
@@ -339,7 +356,7 @@ class ResidualNSBParallel(BaseParallelWrapper):
         e = self.core.expert().astype(np.float32)
         return {a: np.concatenate([o, e[self._index[a]]]) for a, o in obs.items()}
 
-    def state(self):
+    def state(self) -> np.ndarray:
         """The inner global state, plus every robot's expert action with ``expert_in_obs``."""
         s = self.env.state()
         if not self.expert_in_obs:
@@ -347,13 +364,14 @@ class ResidualNSBParallel(BaseParallelWrapper):
         return np.concatenate([s, self.core.expert().reshape(-1).astype(np.float32)])
 
     @property
-    def state_space(self):
+    def state_space(self) -> spaces.Space:
         inner = self.env.state_space
         if not self.expert_in_obs:
             return inner
         return _with_expert(inner, 2 * self.core.n_robots)
 
-    def reset(self, seed=None, options=None):
+    def reset(self, seed: int | None = None, options: dict | None = None
+              ) -> tuple[dict[str, Any], dict[str, Any]]:
         """Reset the inner env; observations gain the expert action if ``expert_in_obs``."""
         obs, infos = self.env.reset(seed=seed, options=options)
         self.core.n_broken = 0
@@ -373,7 +391,7 @@ class ResidualNSBParallel(BaseParallelWrapper):
         u, self._report = self.core.command(res)
         return {a: u[self._index[a]].astype(np.float32) for a in self.env.agents}
 
-    def step(self, actions):
+    def step(self, actions: dict) -> tuple[dict, dict, dict, dict, dict]:
         """Step with expert + residual per agent; reports go into each agent's info."""
         cmd = self.commands(actions)
         obs, rewards, terms, truncs, infos = self.env.step(cmd)
@@ -455,8 +473,9 @@ class ResidualBatchCore(_ExpertCore):
         scale, project, levels, saturation, expert_method: as :class:`ResidualCore`.
     """
 
-    def __init__(self, venv, scale=0.3, project="null", levels=None, saturation="project",
-                 expert_method="nsb"):
+    def __init__(self, venv: Any, scale: float = 0.3, project: str = "null",
+                 levels: int | None = None, saturation: str = "project",
+                 expert_method: str = "nsb"):
         sim = getattr(venv, "sim", None)
         if sim is None or not hasattr(venv, "scenario") or not hasattr(sim, "B"):
             raise TypeError(f"expected a native nsb_gym batched env (NSBVectorEnv), got "
@@ -465,7 +484,7 @@ class ResidualBatchCore(_ExpertCore):
         _ExpertCore.__init__(self, scale, project, levels, saturation, expert_method)
 
     @property
-    def sim(self):
+    def sim(self) -> BatchSim:
         """The native env's BatchSim."""
         return self.venv.sim
 
@@ -484,7 +503,7 @@ class ResidualBatchCore(_ExpertCore):
         return _ExpertCore.expert(self)[:, :self.n_robots]
 
 
-    def protected(self):
+    def protected(self) -> tuple[list, list, np.ndarray] | None:
         """(tasks, parts, mask) at the current measured state, or None.
 
         The stack's tasks, their batched rows (:class:`~nsb_gym.controllers.projection.BatchPart`)
@@ -512,7 +531,7 @@ class ResidualBatchCore(_ExpertCore):
         tasks, _, mask = prot
         return [[t for t, on in zip(tasks, row, strict=True) if on] for row in mask]
 
-    def projector(self):
+    def projector(self) -> BatchNullProjector | None:
         """The projector of the protected levels at the current measured state, or None.
 
         A :class:`~nsb_gym.controllers.projection.BatchNullProjector`; None when nothing is
@@ -524,7 +543,7 @@ class ResidualBatchCore(_ExpertCore):
         _, parts, mask = prot
         return batch_projector_from_parts(self.sim.snap.alive, parts, mask)
 
-    def command(self, residual):
+    def command(self, residual: ArrayLike) -> tuple[np.ndarray, dict[str, Any]]:
         """Applied commands (B, n_robots, 2) for residuals (B, n_robots, 2) in [-1, 1].
 
         Also returns a report of (B, ...) arrays, the keys of :meth:`ResidualCore.command`.
@@ -602,8 +621,9 @@ class ResidualNSBVector(VectorWrapper):
         expert_in_obs: append the expert action to the observation.
     """
 
-    def __init__(self, env, scale=0.3, project="null", levels=None, saturation="project",
-                 expert_in_obs=True, expert_method="nsb"):
+    def __init__(self, env: VectorEnv, scale: float = 0.3, project: str = "null",
+                 levels: int | None = None, saturation: str = "project",
+                 expert_in_obs: bool = True, expert_method: str = "nsb"):
         super().__init__(env)
         self.core = ResidualBatchCore(env.unwrapped, **_core_kwargs(scale, project, levels,
                                                                      saturation, expert_method))
@@ -612,7 +632,8 @@ class ResidualNSBVector(VectorWrapper):
         self.single_action_space = spaces.Box(-1.0, 1.0, (2 * n,), np.float32)
         self.action_space = batch_space(self.single_action_space, B)
         if self.expert_in_obs:
-            self.single_observation_space = _with_expert(env.single_observation_space, 2 * n)
+            self.single_observation_space = _with_expert(
+                cast(spaces.Box, env.single_observation_space), 2 * n)
             self.observation_space = batch_space(self.single_observation_space, B)
         mode = getattr(env.unwrapped, "autoreset_mode", None) or \
             env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP)
@@ -620,7 +641,7 @@ class ResidualNSBVector(VectorWrapper):
         self._final_expert = None
         self.n_broken = np.zeros(B, dtype=np.int64)  # per episode, as ResidualNSB's counter
         self._resetting = np.zeros(B, dtype=bool)  # NEXT_STEP: envs the next step resets
-        self._report = None
+        self._report: dict[str, Any] | None = None
 
     def _obs(self, obs, expert=None):
         if not self.expert_in_obs:
@@ -628,14 +649,15 @@ class ResidualNSBVector(VectorWrapper):
         e = self.core.expert() if expert is None else expert
         return np.concatenate([obs, e.reshape(e.shape[0], -1).astype(np.float32)], axis=1)
 
-    def reset(self, *, seed=None, options=None):
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[Any, dict[str, Any]]:
         """Reset every env; observations gain the expert action if ``expert_in_obs``."""
         obs, info = self.env.reset(seed=seed, options=options)
         self.n_broken[:] = 0
         self._resetting[:] = False
         return self._obs(obs), info
 
-    def actions(self, actions) -> np.ndarray:
+    def actions(self, actions: ArrayLike) -> np.ndarray:
         """The commands (B, 2 n) float32 handed to the inner env for the residuals ``actions``."""
         B, n = self.core.num_envs, self.core.n_robots
         a = np.asarray(actions, dtype=np.float64)
@@ -644,7 +666,7 @@ class ResidualNSBVector(VectorWrapper):
         u, self._report = self.core.command(a.reshape(B, n, 2))
         return u.reshape(B, -1).astype(np.float32)
 
-    def close(self, **kwargs):
+    def close(self, **kwargs: Any) -> None:
         """Remove this wrapper's autoreset hook from the native env, then close it."""
         hooks = getattr(self.env.unwrapped, "autoreset_hooks", [])
         if self._at_final_states in hooks:
@@ -668,10 +690,11 @@ class ResidualNSBVector(VectorWrapper):
         out = self.env.step(u)
         return out, self._final_expert
 
-    def step(self, actions):
+    def step(self, actions: ArrayLike) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
         """Step with expert + residual in every env; the report goes into ``info``."""
         u = self.actions(actions)
         rep = self._report
+        assert rep is not None  # set by actions()
         (obs, rew, term, trunc, info), final_expert = self._inner_step(u)
         stepped = ~self._resetting
         self.n_broken = np.where(stepped, self.n_broken + rep["projection_broken"], 0)

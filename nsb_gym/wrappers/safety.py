@@ -15,6 +15,8 @@ constraint indicators of :mod:`nsb_gym.envs.core.cost`), whose breakdown stays i
 
 from __future__ import annotations
 
+from typing import Any, SupportsFloat
+
 import gymnasium as gym
 import numpy as np
 from gymnasium.vector import VectorWrapper
@@ -22,7 +24,7 @@ from gymnasium.vector import VectorWrapper
 __all__ = ["SafetyGymnasiumWrapper", "SafetyGymnasiumVectorWrapper"]
 
 
-def _cost_of(info: dict, where: str) -> object:
+def _cost_of(info: dict, where: str) -> Any:
     if "cost" not in info:
         raise KeyError(f"{where}: the wrapped env's info has no 'cost' entry; "
                        "wrap an nsb_gym env (or one whose info carries a per-step 'cost')")
@@ -32,7 +34,10 @@ def _cost_of(info: dict, where: str) -> object:
 class SafetyGymnasiumWrapper(gym.Wrapper):
     """``step`` -> ``(obs, reward, cost, terminated, truncated, info)``, cost = ``info["cost"]``."""
 
-    def step(self, action):  # type: ignore[override]
+    # the 6-tuple is Safety-Gymnasium's convention, deliberately not gym.Env.step's 5-tuple
+    def step(  # type: ignore[override]
+        self, action: Any
+    ) -> tuple[Any, SupportsFloat, float, bool, bool, dict[str, Any]]:
         """One step; the 6-tuple of Safety-Gymnasium."""
         obs, reward, terminated, truncated, info = self.env.step(action)
         return obs, reward, float(_cost_of(info, "SafetyGymnasiumWrapper")), terminated, truncated, info
@@ -41,7 +46,10 @@ class SafetyGymnasiumWrapper(gym.Wrapper):
 class SafetyGymnasiumVectorWrapper(VectorWrapper):
     """Vector form: ``cost`` is the (B,) array of the step's costs."""
 
-    def step(self, actions):  # type: ignore[override]
+    # the 6-tuple is Safety-Gymnasium's convention, deliberately not VectorEnv.step's 5-tuple
+    def step(  # type: ignore[override]
+        self, actions: Any
+    ) -> tuple[Any, Any, np.ndarray, Any, Any, dict[str, Any]]:
         """One step of the B envs; the 6-tuple with a (B,) cost."""
         obs, reward, terminated, truncated, info = self.env.step(actions)
         cost = np.array(_cost_of(info, "SafetyGymnasiumVectorWrapper"), dtype=np.float64, copy=True)

@@ -17,10 +17,17 @@ Requires the ``train`` extra (stable-baselines3).
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from copy import deepcopy
+from typing import Any
 
 import numpy as np
-from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+from stable_baselines3.common.vec_env.base_vec_env import (
+    VecEnv,
+    VecEnvIndices,
+    VecEnvObs,
+    VecEnvStepReturn,
+)
 
 __all__ = ["SharedPolicyVecEnv", "BatchedVecEnv"]
 
@@ -33,7 +40,7 @@ class SharedPolicyVecEnv(VecEnv):
             rigid_formation_v0.parallel_env(variant="hard"))``).
     """
 
-    def __init__(self, env_fns):
+    def __init__(self, env_fns: Sequence[Callable[[], Any]]):
         self.envs = [fn() for fn in env_fns]
         if not self.envs:
             raise ValueError("env_fns: expected at least one env factory")
@@ -52,7 +59,7 @@ class SharedPolicyVecEnv(VecEnv):
                 raise ValueError("SharedPolicyVecEnv needs one observation and one action space for all agents")
         self.render_mode = getattr(first, "render_mode", None)
         super().__init__(len(self.envs) * self.n_agents, obs_space, act_space)
-        self._actions = None
+        self._actions: np.ndarray | None = None
         self._obs = np.zeros((self.num_envs,) + obs_space.shape, dtype=obs_space.dtype)
 
     # ------------------------------------------------------------------ helpers
@@ -68,7 +75,7 @@ class SharedPolicyVecEnv(VecEnv):
         return infos
 
     # ------------------------------------------------------------------ VecEnv API
-    def reset(self):
+    def reset(self) -> VecEnvObs:
         """Reset every copy (with the seeds set by :meth:`seed`, once)."""
         seeds = self._seeds if self._seeds else [None] * self.num_envs
         self.reset_infos = []
@@ -79,18 +86,20 @@ class SharedPolicyVecEnv(VecEnv):
         self._reset_options()
         return self._obs.copy()
 
-    def step_async(self, actions):
+    def step_async(self, actions: np.ndarray) -> None:
         """Store the actions (num_envs, 2) for :meth:`step_wait`."""
         self._actions = np.asarray(actions)
 
-    def step_wait(self):
+    def step_wait(self) -> VecEnvStepReturn:
         """Step every copy; reset copies whose episode ended (SB3 auto-reset semantics)."""
+        actions = self._actions
+        assert actions is not None, "step_wait() before step_async()"
         n = self.n_agents
         rews = np.zeros(self.num_envs, np.float32)
         dones = np.zeros(self.num_envs, bool)
-        infos = [None] * self.num_envs
+        infos: list[dict] = [{}] * self.num_envs  # every entry is replaced below
         for j, env in enumerate(self.envs):
-            acts = {a: self._actions[j * n + i] for i, a in enumerate(self.agents) if a in env.agents}
+            acts = {a: actions[j * n + i] for i, a in enumerate(self.agents) if a in env.agents}
             obs, r, term, trunc, inf = env.step(acts)
             missing = [a for a in self.agents if a not in obs]
             if missing:
@@ -110,7 +119,7 @@ class SharedPolicyVecEnv(VecEnv):
                 self._reset_one(j)
         return self._obs.copy(), rews, dones, infos
 
-    def close(self):
+    def close(self) -> None:
         """Close every copy."""
         for e in self.envs:
             e.close()
@@ -120,21 +129,22 @@ class SharedPolicyVecEnv(VecEnv):
         idx = self._get_indices(indices)
         return [self.envs[j] for j in sorted({i // self.n_agents for i in idx})], len(idx)
 
-    def get_attr(self, attr_name, indices=None):
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
         """Attribute of the copy behind each entry."""
         return [getattr(self.envs[i // self.n_agents], attr_name) for i in self._get_indices(indices)]
 
-    def set_attr(self, attr_name, value, indices=None):
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
         """Set an attribute on the copies behind the entries."""
         for e in self._targets(indices)[0]:
             setattr(e, attr_name, deepcopy(value))
 
-    def env_method(self, method_name, *method_args, indices=None, **method_kwargs):
+    def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
+                   **method_kwargs: Any) -> list[Any]:
         """Call a method of the copy behind each entry."""
         return [getattr(self.envs[i // self.n_agents], method_name)(*method_args, **method_kwargs)
                 for i in self._get_indices(indices)]
 
-    def env_is_wrapped(self, wrapper_class, indices=None):
+    def env_is_wrapped(self, wrapper_class: type, indices: VecEnvIndices = None) -> list[bool]:
         """Whether the copy behind each entry is wrapped by ``wrapper_class`` (PettingZoo wrappers)."""
         out = []
         for i in self._get_indices(indices):
@@ -145,7 +155,7 @@ class SharedPolicyVecEnv(VecEnv):
             out.append(found)
         return out
 
-    def get_images(self):
+    def get_images(self) -> Sequence[np.ndarray | None]:
         """One frame per copy (its ``render()``)."""
         return [e.render() for e in self.envs]
 
@@ -188,8 +198,8 @@ class BatchedVecEnv(VecEnv):
         residual: None, or the keyword arguments of ResidualNSBVector to wrap ``venv`` with.
     """
 
-    def __init__(self, venv, policy: str = "centralized", num_envs: int | None = None,
-                 residual: dict | None = None, **kwargs):
+    def __init__(self, venv: Any, policy: str = "centralized", num_envs: int | None = None,
+                 residual: dict | None = None, **kwargs: Any):
         from gymnasium import spaces
         from gymnasium.vector import AutoresetMode
 
@@ -239,7 +249,7 @@ class BatchedVecEnv(VecEnv):
             entries = self.B * self.n
         self.render_mode = venv.render_mode
         super().__init__(entries, obs_space, act_space)
-        self._actions = None
+        self._actions: np.ndarray | None = None
 
     def _entries(self, obs):
         if self.policy == "centralized":
@@ -285,7 +295,7 @@ class BatchedVecEnv(VecEnv):
                     out[b * n + i][k] = rows[b, i].copy()
         return out
 
-    def reset(self):
+    def reset(self) -> VecEnvObs:
         """Reset every env (env b seeded ``s + b`` after :meth:`seed`)."""
         seed = None
         if self._seeds and self._seeds[0] is not None:
@@ -296,12 +306,13 @@ class BatchedVecEnv(VecEnv):
         self._reset_options()
         return self._entries(obs)
 
-    def step_async(self, actions):
+    def step_async(self, actions: np.ndarray) -> None:
         """Store the actions, (num_envs, action dim), for :meth:`step_wait`."""
         self._actions = np.asarray(actions)
 
-    def step_wait(self):
+    def step_wait(self) -> VecEnvStepReturn:
         """Step every env; reset those whose episode ended (SB3 auto-reset semantics)."""
+        assert self._actions is not None, "step_wait() before step_async()"
         a = self._actions.reshape(self.B, 2 * self.n)
         obs, rew, term, trunc, info = self.venv.step(a)
         done = term | trunc
@@ -329,7 +340,7 @@ class BatchedVecEnv(VecEnv):
         return (self._entries(obs), rewards.astype(np.float32),
                 self._per_entry(done), infos)
 
-    def close(self):
+    def close(self) -> None:
         """Close the native env."""
         self.venv.close()
 
@@ -343,7 +354,7 @@ class BatchedVecEnv(VecEnv):
                 return e
         return self.native
 
-    def get_attr(self, attr_name, indices=None):
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
         """Attribute of the env, once per entry.
 
         From the outermost wrapper that has it, else the native env.
@@ -351,18 +362,19 @@ class BatchedVecEnv(VecEnv):
         owner = self._owner(attr_name)
         return [getattr(owner, attr_name) for _ in self._get_indices(indices)]
 
-    def set_attr(self, attr_name, value, indices=None):
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
         """Set an attribute of the env (the outermost wrapper that has it, else the native env)."""
         setattr(self._owner(attr_name), attr_name, deepcopy(value))
 
-    def env_method(self, method_name, *method_args, indices=None, **method_kwargs):
+    def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
+                   **method_kwargs: Any) -> list[Any]:
         """Call a method of the env once (the outermost wrapper's that has it, else the native
         env's: the B envs are one object) and hand its result to every entry asked for."""
         owner = self._owner(method_name)
         result = getattr(owner, method_name)(*method_args, **method_kwargs)
         return [result for _ in self._get_indices(indices)]
 
-    def env_is_wrapped(self, wrapper_class, indices=None):
+    def env_is_wrapped(self, wrapper_class: type, indices: VecEnvIndices = None) -> list[bool]:
         """Whether the batched env is wrapped by ``wrapper_class``, per entry.
 
         A Gymnasium vector wrapper such as ResidualNSBVector; a bare native env: False.
@@ -370,7 +382,7 @@ class BatchedVecEnv(VecEnv):
         found = any(isinstance(e, wrapper_class) for e in _chain(self.venv)[:-1])
         return [found for _ in self._get_indices(indices)]
 
-    def get_images(self):
+    def get_images(self) -> Sequence[np.ndarray | None]:
         """One frame per env (``render()`` of each env of the batch)."""
         frames, chosen = [], self.native.render_env
         try:

@@ -13,7 +13,7 @@ import numpy as np
 
 from .config import config_from_kwargs
 from .cost import step_costs
-from .observe import build_observations, obs_size
+from .observe import build_observations, obs_size, obs_slices
 from .replay import ReplayCopy
 from .sim import MissionSim
 
@@ -87,6 +87,12 @@ class MissionEnvCore(ReplayCopy):
     def dt(self) -> float:
         """Control period, s."""
         return self.config.dt
+
+    @property
+    def obs_slices(self) -> dict:
+        """Named slices of one agent's observation, e.g.
+        ``obs[..., env.obs_slices["barycenter_error"]]`` (:func:`.observe.obs_slices`)."""
+        return obs_slices(self.config, self.scenario.feature_names)
 
     # ------------------------------------------------------------------ pieces
     def _expert_matrix(self):

@@ -34,11 +34,16 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ...controllers.obstacle import KIND_ROBOT
 from .scenario import merge_reward_weights, per_snapshot
+
+if TYPE_CHECKING:
+    from .config import GroundConfig
+    from .supervisor import ObstacleLevels
 
 __all__ = ["BatchScenario", "Layout", "batch_norm"]
 
@@ -52,6 +57,12 @@ class Layout:
         points: (k, 2) round obstacles m, of radius ``point_radius`` m.
         segments: (k, 2, 2) segment obstacles m, of radius ``segment_radius`` m.
         ball: the ball's radius m, or None (no ball).
+        ball_mass: kg (default: the tennis ball's 57 g).
+        ball_elasticity, ball_friction: of the ball's shape (Pymunk multiplies the two shapes'
+            elasticities and frictions of a contact).
+        ball_damping: fraction of the ball's velocity kept after 1 s of rolling.
+        robot_elasticity: of the robots' shapes (default 0: robot contacts do not bounce; the
+            walls and obstacles are 0, so only the robot-ball contacts see it).
     """
 
     arena: tuple
@@ -60,6 +71,11 @@ class Layout:
     segments: np.ndarray = field(default_factory=lambda: np.zeros((0, 2, 2)))
     segment_radius: float = 0.005
     ball: float | None = None
+    ball_mass: float = 0.057
+    ball_elasticity: float = 0.3
+    ball_friction: float = 0.3
+    ball_damping: float = 0.6
+    robot_elasticity: float = 0.0
 
 
 def batch_norm(x: np.ndarray) -> np.ndarray:
@@ -79,11 +95,15 @@ class BatchScenario(ABC):
     #: mission name, also the module name ``nsb_gym.envs.<name>_v0``
     name = "scenario"
     #: the mission's frozen config dataclass
-    config_cls = None
+    config_cls: type[GroundConfig] | None = None
     #: per-variant defaults applied before user kwargs
     variant_defaults: dict = {}
+    #: the supervisor's obstacle-avoidance levels (set by each mission's ``__init__``)
+    levels: ObstacleLevels
     #: number of per-agent mission features
     n_features = 0
+    #: (name, width) of the ``n_features`` agent features, in order (``env.obs_slices``)
+    feature_names: tuple = ()
     #: reward weight and scale of each task error (default reward)
     reward_weights: dict = {}
     error_scales: dict = {}
@@ -91,7 +111,7 @@ class BatchScenario(ABC):
     def __init__(self, cfg, n_envs: int = 1):
         self.cfg = cfg
         self.n_envs = int(n_envs)
-        self._memo = []  # [(snapshot, {key: value})] of the two latest snapshots
+        self._memo: list[tuple] = []  # [(snapshot, {key: value})] of the two latest snapshots
         self._merge_reward_weights()
 
     _merge_reward_weights = merge_reward_weights  # the single scenario's rule

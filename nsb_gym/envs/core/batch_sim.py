@@ -27,6 +27,7 @@ Control loop of one step (period ``dt``, default 0.1 s), the same for every embo
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -178,15 +179,16 @@ class BatchSim:
     def _build_world(self, pos, head, ball):
         cfg, lay = self.cfg, self.layout
         w = BatchWorld(self.B, dt_physics=cfg.dt_physics, robot_radius=cfg.robot_radius,
-                       region=lay.arena)
+                       region=lay.arena, ball_damping=lay.ball_damping)
         w.add_walls(lay.arena)
         if lay.points.shape[0]:
             w.add_points(lay.points, lay.point_radius)
         if lay.segments.shape[0]:
             w.add_segments(lay.segments, lay.segment_radius)
-        w.add_robots(pos, head)
+        w.add_robots(pos, head, elasticity=lay.robot_elasticity)
         if ball is not None:
-            w.add_ball(ball, radius=lay.ball)
+            w.add_ball(ball, radius=lay.ball, mass=lay.ball_mass, elasticity=lay.ball_elasticity,
+                       friction=lay.ball_friction)
         self.world = w
 
     def _command_state(self):
@@ -283,7 +285,7 @@ class BatchSim:
         if method not in METHODS:
             raise ValueError(f"method: unknown expert method {method!r}; expected one of {METHODS}")
         snap = self.snap
-        states = {}
+        states: dict[int, Any] = {}  # id(task): prepared state
         v = combine(snap.positions, self.scenario.stack(snap), method, alive=snap.alive,
                     _states=states)
         self.expert_states = (snap, states)

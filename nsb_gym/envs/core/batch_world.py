@@ -266,10 +266,11 @@ class BatchWorld:
                 shapes.append((b, s))
         self._static(shapes)
 
-    def add_robots(self, positions, headings, mass=0.08):
+    def add_robots(self, positions, headings, mass=0.08, elasticity=0.0):
         """Add ``n`` robots per env at local ``positions`` (B, n, 2) m, ``headings`` (B, n) rad.
 
-        Called once; robot ``i`` of env ``b`` is ``robots[b * n + i]``.
+        Called once; robot ``i`` of env ``b`` is ``robots[b * n + i]``. ``elasticity``: of the
+        robots' shapes (Pymunk's restitution of a contact is the product of the two shapes').
         """
         if self.robots:
             raise ValueError("add_robots: the robots were already added (it is called once)")
@@ -290,7 +291,7 @@ class BatchWorld:
                 shape = pymunk.Circle(body, r)
                 shape.collision_type = ROBOT
                 shape.friction = 0.5
-                shape.elasticity = 0.0
+                shape.elasticity = float(elasticity)
                 self.space.add(body, shape)
                 self.robots.append(body)
                 self._robot_shapes.append(shape)
@@ -303,10 +304,11 @@ class BatchWorld:
         self._slot_off = np.repeat(self.offsets, n, axis=0)
         self._dirty = True
 
-    def add_ball(self, positions, radius=0.033, mass=0.057):
+    def add_ball(self, positions, radius=0.033, mass=0.057, elasticity=0.3, friction=0.3):
         """One dynamic ball per env at local ``positions`` (B, 2) m, called once.
 
-        The defaults are the thesis' tennis ball: radius 0.033 m, 57 g.
+        The defaults are the thesis' tennis ball: radius 0.033 m, 57 g; ``elasticity`` and
+        ``friction`` are its shape's.
         """
         if self.balls is not None:
             raise ValueError("add_ball: the balls were already added (it is called once)")
@@ -319,8 +321,8 @@ class BatchWorld:
             body.position = (float(x), float(y))
             shape = pymunk.Circle(body, radius)
             shape.collision_type = BALL
-            shape.elasticity = 0.3
-            shape.friction = 0.3
+            shape.elasticity = float(elasticity)
+            shape.friction = float(friction)
             self.space.add(body, shape)
             balls.append(body)
             self._ball_shapes.append(shape)

@@ -11,6 +11,7 @@ import dataclasses
 import math
 import numbers
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -99,7 +100,7 @@ class GroundConfig:
     velocity_lag: float = 0.0  # s, first-order lag of the robots' body velocities; 0: none
 
     #: variant names of the mission (first is the default)
-    VARIANTS = ("default",)
+    VARIANTS: ClassVar[tuple[str, ...]] = ("default",)
 
     #: the check of every field (:func:`~nsb_gym.envs.core.fields.validate_fields`); mission
     #: configs add their own fields' rules

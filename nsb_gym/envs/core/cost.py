@@ -19,6 +19,8 @@ arrays, are in the batched env's infos. :class:`nsb_gym.wrappers.SafetyGymnasium
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 __all__ = ["COST_TERMS", "step_costs"]
@@ -48,9 +50,8 @@ def step_costs(new_contacts, obstacle_violation, connected=None) -> dict:
              "cost_intrusion": np.asarray(obstacle_violation) > 0.0}
     if connected is not None:
         terms["cost_connectivity"] = ~np.asarray(connected, dtype=bool)
-    out = {k: v.astype(np.float64) for k, v in terms.items()}
-    total = sum(out.values())
-    out = {"cost": total, **out}
+    costs = {k: v.astype(np.float64) for k, v in terms.items()}
+    out: dict[str, Any] = {"cost": sum(costs.values()), **costs}
     if scalar:
         return {k: float(v) for k, v in out.items()}
     return out

@@ -111,6 +111,8 @@ class Embodiment(ABC):
 
     #: entries of the own-state observation block (:meth:`observe_self`)
     own_size = 6
+    #: (name, width) of the own-state block, in order (``obs_slices``)
+    own_names: tuple = (("position", 2), ("heading_cos_sin", 2), ("velocity", 2))
 
     def observe_self(self, snap) -> np.ndarray:
         """The own-state observation block (B, n, own_size) of the measured snapshot: position
@@ -245,6 +247,8 @@ class Vessel(Embodiment):
     name = "vessel"
     glyph = "hull"
     own_size = 9
+    own_names: tuple = (("position", 2), ("heading_cos_sin", 2), ("velocity", 2),
+                        ("body_velocity", 3))
     RULES = dict(Embodiment.RULES, vessel_model=choice("linear", "nonlinear"),
                  actuation=choice("auto", "full", "under"), action=choice("velocity", "force"),
                  current=_triple(real()), current_variation=real(0.0, 1.0),

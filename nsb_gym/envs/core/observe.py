@@ -23,8 +23,8 @@ import numpy as np
 
 from ...controllers.obstacle import _DENSE_ROBOTS_MAX, segment_closest_points
 
-__all__ = ["obs_size", "build_observations", "build_observations_batch", "pair_sq_distances",
-           "kd_neighbours"]
+__all__ = ["obs_size", "obs_slices", "build_observations", "build_observations_batch",
+           "pair_sq_distances", "kd_neighbours"]
 
 
 def obs_size(cfg, n_features: int) -> int:
@@ -41,6 +41,44 @@ def obs_size(cfg, n_features: int) -> int:
     expert = a if cfg.expert_in_obs else 0
     return own + 1 + n_features + 3 * cfg.n_neighbours + 3 * cfg.n_obstacles + expert + \
         a * cfg.obs_history
+
+
+def obs_slices(cfg, feature_names, own_names=None) -> dict:
+    """Named slices of one agent's observation (the layout of the module docstring).
+
+    Args:
+        cfg: the mission config (``n_neighbours``, ``n_obstacles``, ``expert_in_obs``,
+            ``obs_history``, ``drive``).
+        feature_names: the mission's ``(name, width)`` features, in order.
+        own_names: the embodiment's ``(name, width)`` own-state block (default: the ground
+            robots' position, heading cos/sin, velocity).
+
+    Returns:
+        ``{name: slice}``: the own-state entries, ``alive``, each mission feature,
+        ``neighbours`` (3 per neighbour: relative x, y, present), ``obstacles`` (3 per
+        obstacle), then ``expert_action`` and ``action_history`` when enabled. In a centralized
+        env's observation, agent i's entry ``j`` is at ``i * obs_dim + j``.
+    """
+    from .embodiment import EMBODIMENTS
+
+    emb = EMBODIMENTS.get(cfg.drive)
+    if own_names is None:
+        own_names = getattr(emb, "own_names", (("position", 2), ("heading_cos_sin", 2),
+                                               ("velocity", 2)))
+    a = 2 if emb is None else emb.action_dim
+    blocks = list(own_names) + [("alive", 1)] + list(feature_names) + [
+        ("neighbours", 3 * cfg.n_neighbours), ("obstacles", 3 * cfg.n_obstacles)]
+    if cfg.expert_in_obs:
+        blocks.append(("expert_action", a))
+    if cfg.obs_history:
+        blocks.append(("action_history", a * cfg.obs_history))
+    out, i = {}, 0
+    for name, width in blocks:
+        if name in out:
+            raise ValueError(f"obs_slices: the block name {name!r} appears twice")
+        out[name] = slice(i, i + width)
+        i += width
+    return out
 
 
 def _k_nearest(p: np.ndarray, k: int, d2=None, knn=None):

@@ -119,8 +119,8 @@ class NSBParallelEnv(MissionEnvCore, ParallelEnv):
         except Exception:  # reported agent by agent below
             rows, x = None, None
         # one vectorised check of the common case; any problem is reported agent by agent
-        if rows is not None and x.shape == (len(actions), 2) and np.isfinite(x).all() \
-                and (type(rows) is slice or len(rows) == len(actions)):
+        if rows is not None and x is not None and x.shape == (len(actions), 2) \
+                and np.isfinite(x).all() and (type(rows) is slice or len(rows) == len(actions)):
             a[rows] = x
             return a
         for agent, act in actions.items():

@@ -1,20 +1,72 @@
 """Pygame renderer (metres to pixels lives here only); deterministic frames.
 
-Draws the arena, static obstacles, the ball, each robot with its heading and safety circle, the
-barycenter and its target, formation slots or the circle, and what a mission's ``draw_extras`` /
-``draw_state`` add (paths, arrows, text, hulls, rings, links, a chain, marked robots, a base). ``rgb_array`` frames are (H, W, 3)
-uint8; ``human`` opens a window (offscreen with ``SDL_VIDEODRIVER=dummy``).
+Draws the arena, static obstacles with their safety zones (the obstacle task's safe distance d
+around its points, segments and the ball), the ball, each robot with its heading and safety
+circle (half the robots' d), the robots' trails, the barycenter and its target, formation slots
+or the circle, and what a mission's ``draw_extras`` / ``draw_state`` add (paths, arrows, text,
+hulls, rings, links, a chain, marked robots, a base). The overlay (on by default) is a text panel
+with the simulated time and the current task errors (the env's metrics). ``rgb_array`` frames are
+(H, W, 3) uint8; ``human`` opens a window (offscreen with ``SDL_VIDEODRIVER=dummy``).
+
+Trails are the robots' positions at the previous ``render()`` calls of the episode within the
+last ``trail_seconds`` of simulated time (default: ``trail_periods`` = 50 control periods; a
+renderer only sees the states it draws: render every step, as ``RecordVideo`` does, for full
+trails). They restart when the simulated time goes back (a reset). Rendering reads the
+simulation and never changes it; the same calls give the same frames. Options:
+``Renderer(..., overlay=False, trail_seconds=0)``, per env :func:`set_render_options`, or for
+every renderer the class attributes ``Renderer.overlay`` and ``Renderer.trail_seconds``.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["Renderer"]
+__all__ = ["Renderer", "set_render_options"]
 
 _BG, _WALL, _OBST = (250, 250, 247), (60, 60, 60), (40, 90, 200)
 _ROBOT, _LOST, _BALL = (220, 120, 30), (170, 170, 170), (190, 210, 40)
 _TARGET, _BARY, _SLOT = (210, 30, 30), (20, 20, 20), (120, 160, 120)
+_TRAIL, _SAFE_OBST, _PANEL = (240, 185, 135), (230, 150, 150), (255, 255, 255)
+_HALF_TURN = np.linspace(0.0, np.pi, 9)  # the half circles of a segment's safety zone
+
+
+def _obstacle_zone(scenario, b, ball):
+    """(d, points (k, 2), segments (k, 2, 2)) m of the scenario's closest obstacle level, with
+    the ball (if any) as its point, or None (no obstacle task)."""
+    task = getattr(getattr(scenario, "levels", None), "closest", None)
+    d = getattr(task, "safe_distance", None)
+    if not d:
+        return None
+    seg = np.asarray(task.segments, float)
+    seg = seg[b] if seg.ndim == 4 else seg
+    if ball is not None:  # the levels track the ball (their point) from the measured snapshot
+        pts = np.asarray(ball, float)
+    else:
+        pts = np.asarray(task.points, float)
+        pts = pts[b] if pts.ndim == 3 else pts
+    return float(d), pts.reshape(-1, 2), seg.reshape(-1, 2, 2)
+
+
+def set_render_options(env, overlay=None, trail_seconds=None):
+    """Set the overlay (time and task errors) and the trail length (s, 0: none) of the renderer
+    of ``env`` (an nsb_gym env or a wrapper of one, reset, with a render mode); returns the
+    :class:`Renderer`. ``None`` keeps a setting. The first call draws a frame (to make the
+    renderer)."""
+    obj = getattr(env, "unwrapped", env)
+    while not hasattr(obj, "_renderer") and hasattr(obj, "_vec"):
+        obj = obj._vec
+    if not hasattr(obj, "_renderer"):
+        raise TypeError(f"{type(env).__name__}: not an nsb_gym env")
+    if obj.render_mode is None:
+        raise ValueError("set_render_options: the env has render_mode=None")
+    if obj._renderer is None:
+        obj.render()
+    r = obj._renderer
+    if overlay is not None:
+        r.overlay = bool(overlay)
+    if trail_seconds is not None:
+        r.trail_seconds = float(trail_seconds)
+    return r
 
 
 def _pygame():
@@ -32,10 +84,28 @@ class Renderer:
         arena: (xmin, ymin, xmax, ymax) m.
         human: open a window and show frames at ``fps``.
         size: frame width in pixels (height follows the arena's aspect ratio).
+        overlay: draw the simulated time and the task errors (default: ``Renderer.overlay``).
+        trail_seconds: length of the robots' trails in simulated seconds, 0 for none (default:
+            ``Renderer.trail_seconds``; None: ``trail_periods`` control periods).
     """
 
-    def __init__(self, arena, human=False, fps=10, size=480, north_up=False):
+    #: default of ``overlay``: the text panel with the time and the task errors
+    overlay = True
+    #: default of ``trail_seconds`` (None: ``trail_periods`` control periods of the env)
+    trail_seconds = None
+    #: the trails' length in control periods when ``trail_seconds`` is None
+    trail_periods = 50
+    #: the most samples a trail keeps
+    trail_samples = 300
+
+    def __init__(self, arena, human=False, fps=10, size=480, north_up=False, overlay=None,
+                 trail_seconds=None):
         pg = _pygame()
+        if overlay is not None:
+            self.overlay = bool(overlay)
+        if trail_seconds is not None:
+            self.trail_seconds = float(trail_seconds)
+        self._trails = {}  # env index -> [(time, slots (k,), positions (k, 2))]
         self.pg = pg
         self.arena = tuple(map(float, arena))
         #: NED frames (the vessels): x (North) drawn up, y (East) to the right
@@ -62,6 +132,15 @@ class Renderer:
         y = (self.arena[3] - p[1]) * self.scale
         return int(round(x)), int(round(y))
 
+    def _pxs(self, q):
+        """``_px`` of an (..., 2) array of points: (..., 2) int pixels."""
+        q = np.asarray(q, float)
+        if self.north_up:
+            q = q[..., ::-1]
+        x = (q[..., 0] - self.arena[0]) * self.scale
+        y = (self.arena[3] - q[..., 1]) * self.scale
+        return np.rint(np.stack([x, y], axis=-1)).astype(int)
+
     def _r(self, r):
         return max(1, int(round(r * self.scale)))
 
@@ -72,9 +151,13 @@ class Renderer:
             extras["circle"] = (extras["circle"][0], scenario.radius(int(sim.alive.sum())))
         safe = getattr(getattr(scenario, "obstacle", None), "robot_safe_distance", None)
         ball = sim.ball_position
+        m = getattr(sim, "metrics", None)
         return self._frame(sim.points, sim.point_radius, sim.segments, sim.segment_radius, extras,
                            ball, sim.world.ball_radius if ball is not None else 0.0,
-                           sim.true_positions, sim.true_headings, safe, sim.cfg.robot_radius)
+                           sim.true_positions, sim.true_headings, safe, sim.cfg.robot_radius,
+                           key=0, time=float(sim.time), slots=np.flatnonzero(sim.alive),
+                           errors={} if m is None else {k: float(v) for k, v in m.errors.items()},
+                           zone=_obstacle_zone(scenario, 0, ball), dt=sim.cfg.dt)
 
     def draw_batch(self, sim, scenario, b: int):
         """Render environment ``b`` of a :class:`~nsb_gym.envs.core.batch_sim.BatchSim` through
@@ -84,9 +167,14 @@ class Renderer:
         ball = None if snap.ball is None else snap.ball[b]
         extras = dict(scenario.draw_extras(b))
         extras.update(scenario.draw_state(sim, b))
+        m = sim.metrics
+        errors = {} if m is None else {k: float(v[b]) for k, v in m.errors.items()}
         return self._frame(lay.points, lay.point_radius, lay.segments, lay.segment_radius,
                            extras, ball, lay.ball or 0.0, snap.positions[b][a],
-                           snap.headings[b][a], scenario.safety_radius, sim.cfg.robot_radius)
+                           snap.headings[b][a], scenario.safety_radius, sim.cfg.robot_radius,
+                           key=int(b), time=float(sim.time[b]), slots=np.flatnonzero(a),
+                           errors=errors,
+                           zone=_obstacle_zone(scenario, b, ball), dt=sim.cfg.dt)
 
     def _hull(self, q, t, length, beam):
         """A hull outline (a pointed pentagon, ``length`` x ``beam`` m) at ``q`` heading ``t``."""
@@ -98,8 +186,86 @@ class Renderer:
         self.pg.draw.polygon(self.surface, _ROBOT, [self._px(v) for v in pts])
         self.pg.draw.polygon(self.surface, _BARY, [self._px(v) for v in pts], 1)
 
+    def _update_trail(self, key, t, slots, p, window):
+        """Add the positions of time ``t`` to trail ``key`` (kept ``window`` s); returns its
+        samples."""
+        hist = self._trails.setdefault(key, [])
+        if hist and t <= hist[-1][0]:
+            if t < hist[-1][0]:  # the time went back: a new episode
+                hist.clear()
+            else:  # the same instant drawn again
+                hist.pop()
+        hist.append((t, np.asarray(slots).copy(), np.array(p, float, copy=True)))
+        cut = t - window - 1e-9
+        drop = next((i for i, h in enumerate(hist) if h[0] >= cut), len(hist))
+        drop = max(drop, len(hist) - int(self.trail_samples))
+        del hist[:drop]
+        return hist
+
+    def _draw_trails(self, hist):
+        """One polyline per robot slot through its positions in ``hist`` (gaps where it was not
+        in the arena)."""
+        if len(hist) < 2:
+            return
+        n = 1 + max((int(h[1].max()) for h in hist if h[1].size), default=-1)
+        track = np.full((len(hist), n, 2), np.nan)
+        for k, (_, sl, q) in enumerate(hist):
+            track[k, sl] = q
+        ok = np.isfinite(track[..., 0])
+        px = self._pxs(np.where(ok[..., None], track, 0.0))
+        for i in range(n):
+            run = []
+            for k in range(len(hist)):
+                if ok[k, i]:
+                    run.append(tuple(px[k, i]))
+                    continue
+                if len(run) > 1:
+                    self.pg.draw.lines(self.surface, _TRAIL, False, run, 1)
+                run = []
+            if len(run) > 1:
+                self.pg.draw.lines(self.surface, _TRAIL, False, run, 1)
+
+    def _draw_zone(self, zone):
+        """The obstacle safety zones: circles of radius d around the points, the outlines of the
+        set within d of each segment."""
+        d, pts, segs = zone
+        pg, s, r = self.pg, self.surface, self._r(d)
+        for q in pts:
+            pg.draw.circle(s, _SAFE_OBST, self._px(q), r, 1)
+        for a, b in segs:
+            u = b - a
+            length = float(np.hypot(*u))
+            if length == 0.0:
+                pg.draw.circle(s, _SAFE_OBST, self._px(a), r, 1)
+                continue
+            phi = np.arctan2(u[0], -u[1])  # the angle of the left normal (-u_y, u_x)
+            ang = np.concatenate([phi - _HALF_TURN, phi - np.pi - _HALF_TURN])
+            ring = d * np.stack([np.cos(ang), np.sin(ang)], axis=1)
+            ring[:_HALF_TURN.size] += b
+            ring[_HALF_TURN.size:] += a
+            pg.draw.polygon(s, _SAFE_OBST, [tuple(v) for v in self._pxs(ring)], 1)
+
+    def _text_panel(self, lines):
+        """The lines of text top left, on a light translucent panel."""
+        pg, s = self.pg, self.surface
+        if not pg.font.get_init():
+            pg.font.init()
+        font = getattr(self, "_font", None) or pg.font.Font(None, 18)
+        self._font = font
+        rows = [font.render(str(x), True, _BARY) for x in lines]
+        w = max(r.get_width() for r in rows) + 8
+        h = sum(r.get_height() for r in rows) + 6
+        panel = pg.Surface((w, h))
+        panel.fill(_PANEL)
+        panel.set_alpha(190)
+        s.blit(panel, (2, 2))
+        y = 5
+        for r in rows:
+            s.blit(r, (6, y))
+            y += r.get_height()
+
     def _frame(self, points, point_radius, segments, segment_radius, extras, ball, ball_radius,
-               p, th, safe, rr):
+               p, th, safe, rr, key=0, time=None, slots=None, errors=None, zone=None, dt=0.1):
         pg, s = self.pg, self.surface
         s.fill(_BG)
         pg.draw.rect(s, _WALL, pg.Rect(0, 0, *self.size), 2)
@@ -107,6 +273,12 @@ class Renderer:
             pg.draw.circle(s, _OBST, self._px(pt), self._r(point_radius))
         for a, b in segments:
             pg.draw.line(s, _OBST, self._px(a), self._px(b), max(2, self._r(2 * segment_radius)))
+        if zone is not None:
+            self._draw_zone(zone)
+        window = self.trail_periods * dt if self.trail_seconds is None else self.trail_seconds
+        if time is not None and window > 0:
+            sl = np.arange(len(p)) if slots is None else slots
+            self._draw_trails(self._update_trail(key, float(time), sl, p, window))
         if "slots" in extras:
             for q in extras["slots"]:
                 pg.draw.circle(s, _SLOT, self._px(q), self._r(0.015), 1)
@@ -138,7 +310,8 @@ class Renderer:
             a0, a1 = self._px(o), self._px(o + v)
             pg.draw.line(s, _TARGET, a0, a1, 2)
             pg.draw.circle(s, _TARGET, a1, 3)
-        if "text" in extras:  # e.g. a time stamp
+        overlay = self.overlay and time is not None
+        if "text" in extras and not overlay:  # e.g. a time stamp (with the overlay: in its panel)
             if not pg.font.get_init():
                 pg.font.init()
             font = getattr(self, "_font", None) or pg.font.Font(None, 18)
@@ -158,13 +331,21 @@ class Renderer:
             pg.draw.polygon(s, _BARY, [(sx, sy - 7), (sx - 6, sy + 5), (sx + 6, sy + 5)])
         if p.shape[0] and extras.get("barycenter", True):
             pg.draw.circle(s, _BARY, self._px(p.mean(0)), 4)
+        if overlay:  # the time (unless the mission's text has it), its text, the task errors
+            text = [str(extras["text"])] if "text" in extras else []
+            lines = ([] if text and "t = " in text[0] else [f"t = {time:.1f} s"]) + text
+            # rounded to 1e-9 first: round-off noise (1e-16) reads 0 in every env and view
+            self._text_panel(lines + [f"{k}: {round(v, 9) + 0.0:.3g}"
+                                      for k, v in (errors or {}).items()])
         if self.human:
             self.screen.blit(s, (0, 0))
             pg.event.pump()
             pg.display.flip()
             self.clock.tick(self.fps)
             return None
-        return np.transpose(pg.surfarray.array3d(s), (1, 0, 2)).copy()
+        tobytes = getattr(pg.image, "tobytes", None) or pg.image.tostring
+        w, h = self.size
+        return np.frombuffer(tobytes(s, "RGB"), np.uint8).reshape(h, w, 3).copy()
 
     def close(self):
         """Close the window (if any)."""

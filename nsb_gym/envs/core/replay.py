@@ -73,7 +73,7 @@ class ReplayCopy:
         return {"init": self._init_kwargs(), "record": self._record, "carried": carried}
 
     def __setstate__(self, state) -> None:
-        self.__init__(**state["init"])
+        type(self).__init__(self, **state["init"])
         if state["record"] is not None:
             self._replay(state["record"])
         self.__dict__.update(state["carried"])

@@ -19,8 +19,12 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from .config import GroundConfig
 
 __all__ = ["Scenario", "Snapshot", "StepMetrics"]
 
@@ -108,7 +112,7 @@ class Scenario(ABC):
     #: mission name, also the module name ``nsb_gym.envs.<name>_v0``
     name = "scenario"
     #: the mission's frozen config dataclass
-    config_cls = None
+    config_cls: type[GroundConfig] | None = None
     #: per-variant defaults applied before user kwargs
     variant_defaults: dict = {}
 
@@ -143,6 +147,8 @@ class Scenario(ABC):
 
     #: number of per-agent mission features
     n_features = 0
+    #: (name, width) of the ``n_features`` agent features, in order (``env.obs_slices``)
+    feature_names: tuple = ()
 
     def reward(self, m: StepMetrics) -> float:
         """Default shaping: priority-weighted task errors and a contact penalty.

@@ -22,6 +22,7 @@ Control loop of one step (period ``dt``, default 0.1 s):
 from __future__ import annotations
 
 from collections import deque
+from typing import Any
 
 import numpy as np
 
@@ -163,7 +164,7 @@ class MissionSim:
         snap = self.snap
         if snap.positions.shape[0] == 0:
             return np.zeros((0, 2))
-        states = {}
+        states: dict[int, Any] = {}  # id(task): prepared state
         v = combine(snap.positions, self.scenario.stack(snap), method, _states=states)
         self.expert_states = (snap, states)  # reused by the residual projector at this snap
         return _saturate_rows(np.asarray(v, dtype=np.float64), self.cfg.max_speed)

@@ -42,7 +42,7 @@ from .base import RENDER_MODES, as_real_array
 from .batch_sim import BatchSim
 from .config import config_from_kwargs
 from .cost import step_costs
-from .observe import build_observations_batch, obs_size
+from .observe import build_observations_batch, obs_size, obs_slices
 from .replay import ReplayCopy
 
 if TYPE_CHECKING:
@@ -129,6 +129,12 @@ class NSBVectorEnv(ReplayCopy, VectorEnv):
     def dt(self) -> float:
         """Control period, s."""
         return self.config.dt
+
+    @property
+    def obs_slices(self) -> dict:
+        """Named slices of one agent's observation, e.g.
+        ``obs[..., env.obs_slices["barycenter_error"]]`` (:func:`.observe.obs_slices`)."""
+        return obs_slices(self.config, self.scenario.feature_names)
 
     # ------------------------------------------------------------------ API
     def _seeds(self, seed):

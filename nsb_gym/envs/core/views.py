@@ -110,6 +110,11 @@ class _BatchViewCore(ReplayCopy):
         return float(self._vec.sim_time[0])
 
     @property
+    def obs_slices(self) -> dict:
+        """Named slices of one agent's observation (the batched env's)."""
+        return self._vec.obs_slices
+
+    @property
     def dt(self) -> float:
         """Control period, s."""
         return self.config.dt

@@ -164,7 +164,8 @@ class World:
         """Put robot ``i`` back at ``position`` with ``heading``, at rest."""
         if not self.alive[i]:
             body = self.robots[i]
-            body.position = tuple(map(float, position))
+            x, y = map(float, position)
+            body.position = (x, y)
             body.angle = float(heading)
             body.velocity = (0.0, 0.0)
             body.angular_velocity = 0.0

@@ -79,6 +79,8 @@ class BarycenterVarianceScenario(Scenario):
     variant_defaults = {"fixed": {}, "schedule": {"n_robots": 7, "duration": 95.0}, "hard": {},
                         "drift": {"drift_speed": 0.05}}
     n_features = 4
+    #: (name, width) of the features, in order (``obs_slices``)
+    feature_names = (("barycenter_error", 2), ("variance_error", 2))
     reward_weights = {"barycenter": 1.0, "variance": 0.5}
     error_scales = {"barycenter": 0.1, "variance": 0.01}
 
@@ -156,6 +158,8 @@ class BarycenterVarianceBatch(BatchScenario):
     config_cls = BarycenterVarianceConfig
     variant_defaults = BarycenterVarianceScenario.variant_defaults
     n_features = 4
+    #: (name, width) of the features, in order (``obs_slices``)
+    feature_names = (("barycenter_error", 2), ("variance_error", 2))
     reward_weights = BarycenterVarianceScenario.reward_weights
     error_scales = BarycenterVarianceScenario.error_scales
 

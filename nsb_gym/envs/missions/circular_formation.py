@@ -118,6 +118,8 @@ class CircularFormationScenario(Scenario):
     config_cls = CircularFormationConfig
     variant_defaults = {"switching": {}, "hard": {}, "drift": {"drift_speed": 0.05}}
     n_features = 5
+    #: (name, width) of the features, in order (``obs_slices``)
+    feature_names = (("barycenter_error", 2), ("formation_error", 2), ("swaps_done", 1))
     reward_weights = {"obstacle": 1.0, "barycenter": 1.0, "formation": 0.5}
     #: swaps_left has no weight by default (v0); ``reward_weights={"swaps_left": w}`` charges w
     #: per step and swap still to do (see the module docstring: without it, stalling pays)
@@ -230,6 +232,8 @@ class CircularFormationBatch(BatchScenario):
     config_cls = CircularFormationConfig
     variant_defaults = CircularFormationScenario.variant_defaults
     n_features = CircularFormationScenario.n_features
+    #: (name, width) of the features, in order (``obs_slices``)
+    feature_names = (("barycenter_error", 2), ("formation_error", 2), ("swaps_done", 1))
     reward_weights = CircularFormationScenario.reward_weights
     error_scales = CircularFormationScenario.error_scales
 

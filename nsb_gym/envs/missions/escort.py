@@ -41,10 +41,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ...controllers import Barycenter, Circle, Perimeter
+from ...controllers import Barycenter, Circle, Perimeter, Sides
 from ..core.batch_scenario import BatchScenario, Layout, batch_norm
 from ..core.config import GroundConfig
-from ..core.fields import box, integer, optional, point, positive, real, timed
+from ..core.fields import box, choice, integer, optional, point, positive, real, timed
 from ..core.geometry import norm, obstacle_violation, roll_rows, sample_positions
 from ..core.scenario import Scenario
 from ..core.supervisor import ObstacleLevels
@@ -65,6 +65,10 @@ def escort_radius(window: float, n: int) -> float:
     return float(window / (2.0 * np.sin(np.pi / n)))
 
 
+#: the level-4 tasks that keep the escape window (``EscortConfig.window_task``)
+WINDOW_TASKS = ("perimeter", "sides")
+
+
 @dataclass(frozen=True)
 class EscortConfig(GroundConfig):
     """Mission 4 parameters (thesis defaults; m, s)."""
@@ -75,7 +79,8 @@ class EscortConfig(GroundConfig):
                  gain_perimeter=positive(), lost_robot=integer(0),
                  loss_time=optional(real(0.0)), return_time=optional(real(0.0)),
                  return_distance=positive(), pushes=timed(point(), increasing=False),
-                 start_box=box(), success_radius=positive(), success_side=positive())
+                 start_box=box(), success_radius=positive(), success_side=positive(),
+                 window_task=choice(*WINDOW_TASKS), gain_sides=positive())
     n_robots: int = 6
     duration: float = 40.0
     window: float = 0.40  # m, escape window l
@@ -93,6 +98,9 @@ class EscortConfig(GroundConfig):
     start_box: tuple = (0.3, 0.3, 1.9, 1.9)  # m
     success_radius: float = 0.03  # m
     success_side: float = 0.05  # m
+    #: level 4: "perimeter" (4.20-4.23, the thesis) or "sides" (every side at l, :class:`Sides`)
+    window_task: str = "perimeter"
+    gain_sides: float = 1.0  # the sides task's gain (window_task="sides")
 
 
 def _polygon(p, c):
@@ -111,6 +119,9 @@ class EscortScenario(Scenario):
     variant_defaults = {"thesis": {}, "hard": {},
                         "static": {"loss_time": None, "return_time": None, "pushes": ()}}
     n_features = 6
+    #: (name, width) of the features, in order (``obs_slices``)
+    feature_names = (
+        ("barycenter_error", 2), ("circle_error", 1), ("perimeter_error", 1), ("sides_error", 2))
     has_target = True
     reward_weights = {"obstacle": 1.0, "barycenter": 1.0, "circle": 0.5, "perimeter": 0.25,
                       "sides": 0.25}
@@ -126,6 +137,9 @@ class EscortScenario(Scenario):
         self.barycenter = Barycenter(gain=cfg.gain_barycenter)
         self.circle = Circle(cfg.target_start, gain=cfg.gain_circle)
         self.perimeter = Perimeter(cfg.target_start, gain=cfg.gain_perimeter)
+        # level 4 with window_task="sides" (the perimeter still gives the perimeter error)
+        self.sides = Sides(cfg.target_start, gain=cfg.gain_sides) \
+            if cfg.window_task == "sides" else None
         self._ball_seen = None  # the target position the tasks hold
         self._sigmas = {}  # robots in the arena -> circle and perimeter references
 
@@ -172,6 +186,8 @@ class EscortScenario(Scenario):
         if c is not self._ball_seen:
             self.circle.center = c
             self.perimeter.target = c
+            if self.sides is not None:
+                self.sides.target = c
             self.levels.track(c, snap.ball_velocity)
             self._ball_seen = c
         return c
@@ -190,8 +206,9 @@ class EscortScenario(Scenario):
     def stack(self, snap):
         c = self._update(snap)
         circle, perimeter = self._sigma_d(snap.positions.shape[0])
+        window = (self.perimeter, perimeter) if self.sides is None else (self.sides, self.cfg.window)
         return self.levels.rows() + [(self.barycenter, c, snap.ball_velocity),
-                                     (self.circle, circle), (self.perimeter, perimeter)]
+                                     (self.circle, circle), window]
 
     def _e(self, snap):
         return self.per_snapshot(snap, self._errors_of)
@@ -253,6 +270,9 @@ class EscortBatch(BatchScenario):
     config_cls = EscortConfig
     variant_defaults = EscortScenario.variant_defaults
     n_features = 6
+    #: (name, width) of the features, in order (``obs_slices``)
+    feature_names = (
+        ("barycenter_error", 2), ("circle_error", 1), ("perimeter_error", 1), ("sides_error", 2))
     has_target = True
     reward_weights = EscortScenario.reward_weights
     error_scales = EscortScenario.error_scales
@@ -269,6 +289,9 @@ class EscortBatch(BatchScenario):
         self.barycenter = Barycenter(gain=cfg.gain_barycenter)
         self.circle = Circle(cfg.target_start, gain=cfg.gain_circle)
         self.perimeter = Perimeter(cfg.target_start, gain=cfg.gain_perimeter)
+        # level 4 with window_task="sides" (the perimeter still gives the perimeter error)
+        self.sides = Sides(cfg.target_start, gain=cfg.gain_sides) \
+            if cfg.window_task == "sides" else None
         self.done = np.zeros((self.n_envs, 2 + len(cfg.pushes)), dtype=bool)
         n, window = cfg.n_robots, cfg.window
         # references by robots in the arena k = 0..n, the floats of EscortScenario._sigma_d
@@ -340,6 +363,8 @@ class EscortBatch(BatchScenario):
         if c is not self._ball_seen:
             self.circle.center = c
             self.perimeter.target = c
+            if self.sides is not None:
+                self.sides.target = c
             self.levels.track(c, snap.ball_velocity)
             self._ball_seen = c
             self._count_seen = np.count_nonzero(snap.alive, axis=1)
@@ -356,8 +381,9 @@ class EscortBatch(BatchScenario):
         n = snap.alive.shape[1]
         circle = np.repeat(self._sigma_c[k][:, None], n, axis=1)  # (B, n) row slots
         perimeter = self._sigma_p[k][:, None]  # (B, 1)
+        window = (self.perimeter, perimeter) if self.sides is None else (self.sides, self.cfg.window)
         return self.levels.rows() + [(self.barycenter, c, snap.ball_velocity),
-                                     (self.circle, circle), (self.perimeter, perimeter)]
+                                     (self.circle, circle), window]
 
     def target(self, snap):
         """The escorted target: each env's ball (B, 2) m."""

@@ -290,6 +290,10 @@ class ManetBatch(BatchScenario):
     config_cls = ManetConfig
     variant_defaults = {"obstacles": {}, "building": MANET_BUILDING, "hard": MANET_HARD}
     n_features = 8
+    #: (name, width) of the features, in order (``obs_slices``)
+    feature_names = (
+        ("to_previous", 2), ("to_next", 2), ("to_robot", 2), ("is_robot_antenna", 1),
+        ("chain_position", 1))
     reward_weights = {"obstacle": 1.0, "connection": 1.0, "goal": 1.0}
     error_scales = {"obstacle": 1.0, "connection": 1.0, "goal": 100.0}
 

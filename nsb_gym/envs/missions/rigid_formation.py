@@ -127,6 +127,8 @@ class RigidFormationScenario(Scenario):
                              "obstacle_activation_range": None},
     }
     n_features = 4
+    #: (name, width) of the features, in order (``obs_slices``)
+    feature_names = (("barycenter_error", 2), ("formation_error", 2))
     reward_weights = {"obstacle": 1.0, "barycenter": 1.0, "formation": 0.5}
     error_scales = {"obstacle": 0.05, "barycenter": 0.1, "formation": 0.3}
 
@@ -217,6 +219,8 @@ class RigidFormationBatch(BatchScenario):
     config_cls = RigidFormationConfig
     variant_defaults = RigidFormationScenario.variant_defaults
     n_features = 4
+    #: (name, width) of the features, in order (``obs_slices``)
+    feature_names = (("barycenter_error", 2), ("formation_error", 2))
     reward_weights = RigidFormationScenario.reward_weights
     error_scales = RigidFormationScenario.error_scales
 

@@ -171,6 +171,8 @@ class VesselFleetBatch(BatchScenario):
     config_cls = VesselFleetConfig
     variant_defaults = {"fjord": {}, "obstacle_field": {}, "hard": VESSEL_HARD}
     n_features = 4
+    #: (name, width) of the features, in order (``obs_slices``)
+    feature_names = (("barycenter_error", 2), ("formation_error", 2))
     reward_weights = {"obstacle": 1.0, "barycenter": 1.0, "formation": 0.5}
     error_scales = {"obstacle": 5.0, "barycenter": 10.0, "formation": 30.0}
 
