@@ -28,7 +28,10 @@ Configurations (config kwargs over the variant's; "priority" also reorders the t
 * ``no_sat``: both of the above;
 * ``holonomic``: ``drive="holonomic"`` (no heading dynamics), and ``holonomic_uniform``,
   ``holonomic_no_sat`` (``max_speed=10``), ``ideal`` (holonomic, no saturation, no obstacle rows);
-* ``priority``: barycenter above the obstacle levels (the stack reordered, formation last).
+* ``priority``: barycenter above the obstacle levels (the stack reordered, formation last), and
+  ``priority_uniform`` with ``expert_saturation="uniform"``;
+* ``no_obstacle_uniform``, ``no_obstacle_no_speed_sat``, ``no_obstacle_holonomic``: what is
+  left without obstacle rows, per remaining source.
 """
 
 from __future__ import annotations
@@ -64,6 +67,10 @@ CONFIGS = {
     "holonomic_no_sat": dict(drive="holonomic", max_speed=10.0),
     "ideal": dict(_NO_OBSTACLE, drive="holonomic", max_speed=10.0),
     "priority": {},
+    "priority_uniform": dict(expert_saturation="uniform"),
+    "no_obstacle_uniform": dict(_NO_OBSTACLE, expert_saturation="uniform"),
+    "no_obstacle_no_speed_sat": dict(_NO_OBSTACLE, max_speed=10.0),
+    "no_obstacle_holonomic": dict(_NO_OBSTACLE, drive="holonomic"),
 }
 
 
@@ -150,7 +157,7 @@ def main(argv=None):
     for name in args.configs:
         t0 = time.perf_counter()
         r = inversion_errors(args.seeds, args.seed0, args.variant, args.window,
-                             priority=name == "priority", **CONFIGS[name])
+                             priority=name.startswith("priority"), **CONFIGS[name])
         w = 100 * r["worst"]
         print(f"{name:<18} {np.median(w):9.1f} {w.max():7.1f} {100 * np.median(r['pre']):7.2f} "
               f"{int((~r['recovered']).sum()):5d} {int((r['contacts'] > 0).sum()):8d} "

@@ -34,7 +34,8 @@ from ._validate import as_alive, as_batch_positions, as_positions, as_velocities
 from .errors import InvalidInput
 from .manet import ChainConnection
 from .obstacle import KIND_ROBOT, ObstacleAvoidance
-from .tasks import AxisVariance, Barycenter, Circle, MoveToGoal, Perimeter, RigidFormation, Variance
+from .tasks import (AxisVariance, Barycenter, Circle, MoveToGoal, Perimeter, RigidFormation, Sides,
+                    Variance)
 
 __all__ = ["augmented_jacobian", "augmented_null_project", "null_projector", "NullProjector",
            "task_parts", "task_part_of_state", "projector_from_parts", "BatchPart",
@@ -437,6 +438,22 @@ def _perimeter_rows(p, alive, count, target):
     return row
 
 
+def _sides_pair(task, p, alive, state):
+    """The rows of a :class:`~nsb_gym.controllers.tasks.Sides` as "pair" rows.
+
+    Robot i's row is u_i on i and -u_i on the robot before it in angle order (its partner);
+    from the prepared batch state if given, else prepared here.
+    """
+    s = state if state is not None and hasattr(state, "slot") else task._prepare_b(p, alive, {})
+    u = np.where(s.corner, s.u, 0.0)
+    r = np.zeros(alive.shape, dtype=np.complex128)
+    np.put_along_axis(r, s.order, u, axis=1)
+    partner = np.zeros(alive.shape, dtype=np.int64)
+    np.put_along_axis(partner, s.order, np.where(
+        s.corner, np.take_along_axis(s.order, s.prev, axis=1), 0), axis=1)
+    return _xy(r), partner
+
+
 def _obstacle_part(task, p, alive, state):
     """Rows of an :class:`~nsb_gym.controllers.ObstacleAvoidance` from its batched search.
 
@@ -537,6 +554,10 @@ def batch_task_part(task, p, alive, state=None, count=None) -> BatchPart:
     if _unmodified(task, Perimeter):
         def make():
             return {"glob": [_perimeter_rows(p, alive, count, task.target)]}
+        return BatchPart(task, nonempty, make)
+    if _unmodified(task, Sides):
+        def make():
+            return {"pair": [_sides_pair(task, p, alive, state)]}
         return BatchPart(task, nonempty, make)
     if _unmodified(task, RigidFormation):
         return BatchPart(task, nonempty, basis="translations")

@@ -103,6 +103,20 @@ def _saturate_rows(v, max_speed):
     return v * scale[..., None]
 
 
+def _saturate_uniform(v, max_speed):
+    """Uniform saturation of (B, n, 2) at ``max_speed`` (a scalar or one per slot (n,)): every
+    robot of env b scaled by one factor, ``min(1, min_i max_speed_i / |v_i|)``, so each robot's
+    direction, the ratios between robots and the direction of the env's mean velocity are kept
+    (envs within the limit scaled by exactly 1)."""
+    norm = np.sqrt(np.einsum("...j,...j->...", v, v))
+    over = norm > max_speed
+    if not over.any():
+        return v
+    ratio = np.divide(norm, max_speed, out=np.zeros_like(norm), where=over).max(axis=-1)
+    scale = np.divide(1.0, ratio, out=np.ones_like(ratio), where=ratio > 1.0)
+    return v * scale[..., None, None]
+
+
 class BatchSim:
     """B environments of one mission (see the module docstring).
 
@@ -281,7 +295,8 @@ class BatchSim:
     # ------------------------------------------------------------------ expert
     def expert_velocities(self, method: str = "nsb") -> np.ndarray:
         """Expert planar velocities (B, n, 2) m/s of ``method`` from the measured snapshot,
-        per-robot saturated at the embodiment's ``speed_limit`` (lost robots 0)."""
+        saturated at the embodiment's ``speed_limit`` (lost robots 0): per robot, or with one
+        factor per env if the config's ``expert_saturation`` is "uniform"."""
         if method not in METHODS:
             raise ValueError(f"method: unknown expert method {method!r}; expected one of {METHODS}")
         snap = self.snap
@@ -289,7 +304,8 @@ class BatchSim:
         v = combine(snap.positions, self.scenario.stack(snap), method, alive=snap.alive,
                     _states=states)
         self.expert_states = (snap, states)
-        return _saturate_rows(np.asarray(v, dtype=np.float64), self.embodiment.speed_limit)
+        sat = _saturate_uniform if self.cfg.expert_saturation == "uniform" else _saturate_rows
+        return sat(np.asarray(v, dtype=np.float64), self.embodiment.speed_limit)
 
     def expert_actions(self, method: str = "nsb") -> np.ndarray:
         """Expert actions (B, n, action_dim) in [-1, 1] (zeros for lost robots): the

@@ -19,6 +19,7 @@ from .embodiment import EMBODIMENTS
 from .fields import (
     boolean,
     box,
+    choice,
     integer,
     optional,
     positive,
@@ -28,7 +29,10 @@ from .fields import (
     validate_fields,
 )
 
-__all__ = ["GroundConfig", "config_from_kwargs", "REALISM_HARD"]
+__all__ = ["GroundConfig", "config_from_kwargs", "REALISM_HARD", "EXPERT_SATURATIONS"]
+
+#: values of ``expert_saturation`` (see :class:`GroundConfig`)
+EXPERT_SATURATIONS = ("robot", "uniform")
 
 #: realism options switched on by every mission's "hard" variant (thesis 4.4.1 numbers)
 REALISM_HARD = dict(
@@ -98,6 +102,11 @@ class GroundConfig:
     drift_period: float | None = None  # s, the current's direction turns once per period; None: fixed
     gain_spread: float = 0.0  # per-robot actuator gain drawn per episode in [1 - s, 1 + s]
     velocity_lag: float = 0.0  # s, first-order lag of the robots' body velocities; 0: none
+    # the NSB expert's speed saturation (issue 16): "robot", each robot's velocity norm-saturated
+    # on its own (the default); "uniform", one factor for every robot of the env (the largest
+    # overshoot's), so every direction and the ratios between robots, hence the barycenter
+    # velocity's direction, are kept
+    expert_saturation: str = "robot"
 
     #: variant names of the mission (first is the default)
     VARIANTS: ClassVar[tuple[str, ...]] = ("default",)
@@ -124,6 +133,7 @@ class GroundConfig:
         obstacle_activation_range=optional(positive()), ball_feedforward=boolean(),
         drift_speed=real(0.0), drift_period=optional(positive()),
         gain_spread=real(0.0, 1.0, hi_open=True), velocity_lag=real(0.0),
+        expert_saturation=choice(*EXPERT_SATURATIONS),
     )
 
     def __post_init__(self):

@@ -51,6 +51,15 @@ def _saturate_rows(v, max_speed):
     return v * scale[:, None]
 
 
+def _saturate_uniform(v, max_speed):
+    """Uniform saturation of a float64 (n, 2) array at a scalar ``max_speed``: every row scaled
+    by one factor ``min(1, max_speed / max_i |v_i|)`` (directions, ratios between robots and the
+    mean velocity's direction kept); returned as it is when no row exceeds the limit."""
+    norm = np.sqrt(np.einsum("ij,ij->i", v, v))
+    top = norm.max(initial=0.0)
+    return v if top <= max_speed else v * (max_speed / top)
+
+
 class MissionSim:
     """One mission run. Created per environment; :meth:`reset` rebuilds the Pymunk space."""
 
@@ -158,7 +167,8 @@ class MissionSim:
     # ------------------------------------------------------------------ expert
     def expert_velocities(self, method: str = "nsb") -> np.ndarray:
         """Expert planar velocities (n_alive, 2) m/s of ``method`` from the measured snapshot,
-        per-robot saturated at ``max_speed``."""
+        saturated at ``max_speed``: per robot, or with one factor for every robot if the config's
+        ``expert_saturation`` is "uniform"."""
         if method not in METHODS:
             raise ValueError(f"method: unknown expert method {method!r}; expected one of {METHODS}")
         snap = self.snap
@@ -167,7 +177,8 @@ class MissionSim:
         states: dict[int, Any] = {}  # id(task): prepared state
         v = combine(snap.positions, self.scenario.stack(snap), method, _states=states)
         self.expert_states = (snap, states)  # reused by the residual projector at this snap
-        return _saturate_rows(np.asarray(v, dtype=np.float64), self.cfg.max_speed)
+        sat = _saturate_uniform if self.cfg.expert_saturation == "uniform" else _saturate_rows
+        return sat(np.asarray(v, dtype=np.float64), self.cfg.max_speed)
 
     def expert_actions(self, method: str = "nsb") -> np.ndarray:
         """Expert actions (n_robots, 2) in [-1, 1] (zeros for lost robots)."""
