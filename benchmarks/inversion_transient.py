@@ -30,6 +30,10 @@ Configurations (config kwargs over the variant's; "priority" also reorders the t
   ``holonomic_no_sat`` (``max_speed=10``), ``ideal`` (holonomic, no saturation, no obstacle rows);
 * ``priority``: barycenter above the obstacle levels (the stack reordered, formation last), and
   ``priority_uniform`` with ``expert_saturation="uniform"``;
+* ``augmented``: the formation projected onto the intersection of the obstacle rows' and the
+  barycenter's null spaces (the augmented projector, :func:`~nsb_gym.controllers.projection.
+  batch_null_projector`) instead of the nested N_1 N_2 of (3.7), so it moves no barycenter; and
+  ``augmented_uniform``;
 * ``no_obstacle_uniform``, ``no_obstacle_no_speed_sat``, ``no_obstacle_holonomic``: what is
   left without obstacle rows, per remaining source.
 """
@@ -71,6 +75,8 @@ CONFIGS = {
     "no_obstacle_uniform": dict(_NO_OBSTACLE, expert_saturation="uniform"),
     "no_obstacle_no_speed_sat": dict(_NO_OBSTACLE, max_speed=10.0),
     "no_obstacle_holonomic": dict(_NO_OBSTACLE, drive="holonomic"),
+    "augmented": {},
+    "augmented_uniform": dict(expert_saturation="uniform"),
 }
 
 
@@ -85,8 +91,30 @@ def _barycenter_first(scenario):
     scenario.stack = reordered
 
 
+def _augmented_actions(venv):
+    """Expert actions (B, 2 n) with the lowest task (the formation) projected by the augmented
+    null space of the tasks above it, saturated as the config says."""
+    from nsb_gym.controllers import combine
+    from nsb_gym.controllers.projection import batch_null_projector
+    from nsb_gym.envs.core.batch_sim import _saturate_rows, _saturate_uniform
+
+    sim = venv.sim
+    snap = sim.snap
+    stack = venv.scenario.stack(snap)
+    states: dict = {}
+    v = combine(snap.positions, stack[:-1], "nsb", alive=snap.alive, _states=states)
+    v3 = combine(snap.positions, stack[-1:], "nsb", alive=snap.alive)
+    proj = batch_null_projector(snap.positions, snap.alive, [r[0] for r in stack[:-1]],
+                                states=states)
+    v = np.where(snap.alive[..., None], v + proj.project(v3), 0.0)
+    sat = _saturate_uniform if venv.config.expert_saturation == "uniform" else _saturate_rows
+    v = sat(v, sim.embodiment.speed_limit)
+    return (v / sim.embodiment.max_speed).reshape(venv.num_envs, -1).astype(np.float32)
+
+
 def inversion_errors(seeds: int = 48, seed0: int = 0, variant: str = "open",
-                     window: float | None = None, priority: bool = False, **kwargs) -> dict:
+                     window: float | None = None, priority: bool = False,
+                     augmented: bool = False, **kwargs) -> dict:
     """Run the NSB expert over seeds seed0..seed0+seeds-1 in one batched env.
 
     Args:
@@ -96,6 +124,7 @@ def inversion_errors(seeds: int = 48, seed0: int = 0, variant: str = "open",
         window: None: the window ends when the formation error is back under
             ``success_formation`` (or at the end); a float: a fixed window of that many s.
         priority: put the barycenter above the obstacle levels.
+        augmented: project the formation by the augmented null space of the tasks above it.
         **kwargs: the mission config.
 
     Returns:
@@ -119,7 +148,8 @@ def inversion_errors(seeds: int = 48, seed0: int = 0, variant: str = "open",
     contacts = np.zeros(S, dtype=np.int64)
     eps = 1e-9
     while True:
-        _, _, term, trunc, info = venv.step(venv.expert_action("nsb"))
+        act = _augmented_actions(venv) if augmented else venv.expert_action("nsb")
+        _, _, term, trunc, info = venv.step(act)
         t = info["sim_time"]
         eb, ef = info["task_errors"]["barycenter"], info["task_errors"]["formation"]
         before = t < t_sw - eps
@@ -132,7 +162,7 @@ def inversion_errors(seeds: int = 48, seed0: int = 0, variant: str = "open",
             back = inside & (ef < cfg.success_formation)
             end = np.where(back, t, end)
             open_ &= ~back
-        if (t >= t_end - eps).all() or (term | trunc).any():
+        if (t >= t_end - eps).all() or (term | trunc).any() or not open_.any():
             break
     return {"worst": worst, "pre": pre, "recovered": ~open_ if window is None else
             np.ones(S, dtype=bool), "end": end, "contacts": contacts}
@@ -157,7 +187,8 @@ def main(argv=None):
     for name in args.configs:
         t0 = time.perf_counter()
         r = inversion_errors(args.seeds, args.seed0, args.variant, args.window,
-                             priority=name.startswith("priority"), **CONFIGS[name])
+                             priority=name.startswith("priority"),
+                             augmented=name.startswith("augmented"), **CONFIGS[name])
         w = 100 * r["worst"]
         print(f"{name:<18} {np.median(w):9.1f} {w.max():7.1f} {100 * np.median(r['pre']):7.2f} "
               f"{int((~r['recovered']).sum()):5d} {int((r['contacts'] > 0).sum()):8d} "

@@ -21,6 +21,7 @@ import json
 import os
 import sys
 
+from ._help import HelpFormatter
 from .envs.registry import MISSIONS
 
 __all__ = ["main"]
@@ -55,16 +56,18 @@ def main(argv=None) -> int:
                    add_help=False)
     sub.add_parser("evaluate", help="NSB vs baselines vs PPO runs on the same seeds (see 'nsb-gym evaluate --help')",
                    add_help=False)
-    d = sub.add_parser("demo", help="run an expert on a mission; write a GIF and a thesis-style figure")
-    d.add_argument("mission", choices=sorted(MISSIONS))
+    d = sub.add_parser("demo", help="run an expert on a mission; write a GIF and a thesis-style figure",
+                       formatter_class=HelpFormatter)
+    d.add_argument("mission", choices=sorted(MISSIONS), help="the mission to run")
     d.add_argument("--variant", default=None,
                    help="mission variant (default: the mission's first); see 'Variants' per mission")
-    d.add_argument("--method", default="nsb", choices=["nsb", "layered", "motor_schema"])
-    d.add_argument("--seed", type=int, default=0)
-    d.add_argument("--out", default="demo_out")
+    d.add_argument("--method", default="nsb", choices=["nsb", "layered", "motor_schema"],
+                   help="the scripted composition driving the robots")
+    d.add_argument("--seed", type=int, default=0, help="reset seed")
+    d.add_argument("--out", default="demo_out", help="directory of the GIF and the PNG")
     c = sub.add_parser("compare", help="NSB vs layered vs motor schema on one run: the thesis' "
                        "Figs. 3.9 and 3.11-3.13 as PNGs",
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+                       formatter_class=HelpFormatter,
                        description="Run the move-to-goal mission of thesis 3.4.2 from one seed "
                        "with each composition (NSB, layered, motor schema) and draw Fig. 3.9 "
                        "(the three paths around the obstacle with its safety circle) and Figs. "
@@ -74,7 +77,7 @@ def main(argv=None) -> int:
     c.add_argument("--seed", type=int, default=0, help="reset seed (the same for every scheme)")
     c.add_argument("--out", default="compare_out", help="directory of the PNGs")
     r = sub.add_parser("record", help="record expert trajectories as a Minari dataset",
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+                       formatter_class=HelpFormatter,
                        description="Record whole episodes of a scripted expert on a mission's "
                        "centralized Gymnasium env as a Minari dataset (episode i reset with seed "
                        "SEED + i). Needs the 'data' extra.")

@@ -30,6 +30,7 @@ class Trace:
     frames: list = field(default_factory=list)
     info: dict = field(default_factory=dict)
     layout: dict = field(default_factory=dict)
+    variant: str = ""  # the variant run (the mission's first when none was asked for)
 
 
 def _extra(env, snap):
@@ -53,7 +54,7 @@ def run_expert(mission: str, variant: str | None = None, method: str = "nsb", se
         kwargs["variant"] = variant
     env = mod.parallel_env(render_mode="rgb_array" if record_every else None, **kwargs)
     env.reset(seed=seed)
-    tr = Trace()
+    tr = Trace(variant=str(env.config.variant))
     steps = env.config.max_steps
     if hasattr(env.scenario, "route"):  # MANET: the walls, the base, the goals
         sc = env.scenario
@@ -250,17 +251,18 @@ def _plot_manet(tr: Trace, path: str, title: str, plt):
 
 def demo(mission: str, variant: str | None = None, out: str = "demo_out", method: str = "nsb",
          seed: int = 0, fps: int = 10) -> dict:
-    """Run the expert on ``mission`` and write ``<out>/<mission>_<variant>.gif`` and ``.png``."""
+    """Run the expert on ``mission`` and write ``<out>/<mission>_<variant>_<method>.gif`` and
+    ``.png`` (``variant``: the variant run, the mission's first when None)."""
     import imageio.v2 as imageio
 
     os.makedirs(out, exist_ok=True)
     every = 2 if mission != "manet" else 5  # MANET runs 800-2000 steps: a frame every 1.5 s
     tr = run_expert(mission, variant, method=method, seed=seed, record_every=every)
-    name = f"{mission}_{variant or 'default'}_{method}"
+    name = f"{mission}_{tr.variant}_{method}"  # the variant's own name, as in the log
     gif = os.path.join(out, name + ".gif")
     png = os.path.join(out, name + ".png")
     imageio.mimsave(gif, tr.frames, duration=1000.0 * 2 / fps, loop=0)  # ms per frame
-    plot_trace(tr, png, title=f"{mission} ({variant or 'default'}), {method}, seed {seed}")
+    plot_trace(tr, png, title=f"{mission} ({tr.variant}), {method}, seed {seed}")
     final = {k: round(v, 4) for k, v in tr.errors[-1].items()}
     return {"gif": gif, "figure": png, "final_errors": final, "collisions": tr.info["collisions"],
             "success": tr.info["success"]}

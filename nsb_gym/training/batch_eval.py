@@ -21,8 +21,10 @@ def _native(spec, n_envs, residual, policy):
                          **spec.get("env_kwargs", {}))
 
 
-def run_batch(method, spec, seeds, policy=None):
+def run_batch(method, spec, seeds, policy=None, progress=None):
     """Episodes of ``method`` on consecutive ``seeds`` (one batched env).
+
+    ``progress``: a description to show a progress bar over the episode's steps (tqdm), or None.
 
     ``method``: an expert name (``nsb``, ``layered``, ``motor_schema``), ``zero_residual``, or a
     trained model's label with ``policy`` (a ``_ModelPolicy``: its run spec decides the residual
@@ -46,7 +48,16 @@ def run_batch(method, spec, seeds, policy=None):
     obs, info = venv.reset(seed=seeds[0])
     eps = [Episode(method, s) for s in seeds]
     live = np.ones(B, dtype=bool)
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        cfg = native.config
+        bar = tqdm(total=int(round(cfg.duration / cfg.dt)), desc=str(progress), unit="step",
+                   leave=False)
     while live.any():
+        if bar is not None:
+            bar.update(1)
         if method in EXPERTS:
             a = native.expert_action(method)
         elif method == "zero_residual":
@@ -68,6 +79,8 @@ def run_batch(method, spec, seeds, policy=None):
             ep.min_sep.append(float(src["min_separation"][b]))
             ep.collisions = int(src["collisions"][b])
         live &= ~done
+    if bar is not None:
+        bar.close()
     bv.close()
     return eps
 

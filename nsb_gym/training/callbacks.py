@@ -36,11 +36,12 @@ class LivePolicy:
         return a
 
 
-def episode_returns(method, spec, seeds, policy=None):
-    """(returns, lengths) of whole episodes of ``method`` on ``seeds`` (batched)."""
+def episode_returns(method, spec, seeds, policy=None, progress=None):
+    """(returns, lengths) of whole episodes of ``method`` on ``seeds`` (batched; ``progress``: a
+    progress bar's description, or None)."""
     from .batch_eval import run_batch
 
-    eps = run_batch(method, spec, seeds, policy=policy)
+    eps = run_batch(method, spec, seeds, policy=policy, progress=progress)
     return (np.array([float(np.sum(e.rewards)) for e in eps]),
             np.array([len(e.rewards) for e in eps]))
 

@@ -26,14 +26,15 @@ def read_monitor(path):
     return (np.array([float(r["r"]) for r in rows]), np.array([int(r["l"]) for r in rows]))
 
 
-def _nsb_returns(spec, variant=None, seeds=16):
+def _nsb_returns(spec, variant=None, seeds=16, progress=None):
     """NSB's episode returns (seeds,) on seeds 0 .. seeds - 1 of ``spec``'s mission."""
     from .batch_eval import run_batch
 
     kw = dict(spec.get("env_kwargs", {}))
     if variant is not None:
         kw["variant"] = variant
-    eps = run_batch("nsb", dict(spec, env_kwargs=kw, residual=None), list(range(seeds)))
+    eps = run_batch("nsb", dict(spec, env_kwargs=kw, residual=None), list(range(seeds)),
+                    progress=progress)
     return np.array([np.sum(e.rewards) for e in eps], float)
 
 
@@ -89,11 +90,10 @@ def learning_curve(out, spec, ideal=None, n_robots=1, bins=40, progress=False) -
     references (median returns over seeds 0-15, and their interquartile ranges) and the last
     bin's median (a dict for ``summary.json``)."""
     ret, length = read_monitor(os.path.join(out, "monitor.csv"))
-    if progress:
-        print("learning curve: NSB reference on seeds 0-15 ...", flush=True)
-    refs = {"nsb": _nsb_returns(spec)}
+    refs = {"nsb": _nsb_returns(spec, progress="curve: NSB reference, seeds 0-15" if progress else None)}
     if ideal is not None:
-        refs[f"nsb_{ideal}"] = _nsb_returns(spec, ideal)
+        refs[f"nsb_{ideal}"] = _nsb_returns(
+            spec, ideal, progress=f"curve: NSB on {ideal}, seeds 0-15" if progress else None)
     ref = {k: float(np.median(v)) for k, v in refs.items()}
     iqr = {k: [float(q) for q in np.percentile(v, [25, 75])] for k, v in refs.items()}
     res = {"reference": ref, "reference_iqr": iqr, "episodes": int(ret.size)}

@@ -36,6 +36,8 @@ from typing import Any
 
 import numpy as np
 
+from .._help import HelpFormatter
+
 __all__ = ["build_parser", "evaluate", "main", "run_episode", "mean_ci95", "EXPERTS",
            "evaluation_figure", "figure_title", "seed_text", "task_error_unit"]
 
@@ -565,12 +567,12 @@ def evaluate(env_id=None, models=(), episodes=5, out="eval_out", seed=100_000, m
 def build_parser(prog="evaluate.py") -> argparse.ArgumentParser:
     """Command-line options of the evaluator."""
     ap = argparse.ArgumentParser(prog=prog, description="Evaluate NSB, baselines and PPO runs on the same seeds",
-                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                                 formatter_class=HelpFormatter)
     ap.add_argument("--env", default=None,
                     help="registered nsb_gym id (default: the first model's config.json)")
     ap.add_argument("--model", action="append", default=[], help="DIR/model.zip (repeatable)")
-    ap.add_argument("--episodes", type=int, default=5)
-    ap.add_argument("--out", default="eval_out")
+    ap.add_argument("--episodes", type=int, default=5, help="episodes per method (seeds --seed ...)")
+    ap.add_argument("--out", default="eval_out", help="output folder (tables, figure, video)")
     ap.add_argument("--seed", type=int, default=100_000, help="first evaluation seed")
     ap.add_argument("--seeds", default=None,
                     help="seed range A-B (inclusive), instead of --seed and --episodes")
@@ -589,8 +591,10 @@ def build_parser(prog="evaluate.py") -> argparse.ArgumentParser:
                     help="comma-separated subset of nsb,layered,motor_schema,zero_residual")
     ap.add_argument("--variant", default=None, help="mission variant (default: the first model's)")
     ap.add_argument("--env-kwargs", default=None, help="JSON mission kwargs (default: the first model's)")
-    ap.add_argument("--video", action=argparse.BooleanOptionalAction, default=True)
-    ap.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True)
+    ap.add_argument("--video", action=argparse.BooleanOptionalAction, default=True,
+                    help="write a GIF of the first episode per method")
+    ap.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True,
+                    help="progress bars")
     return ap
 
 

@@ -30,6 +30,8 @@ import os
 import platform
 import time
 
+from .._help import HelpFormatter
+
 __all__ = ["build_parser", "parse_args", "train", "main", "DEFAULTS", "SAC_DEFAULTS"]
 
 DEFAULTS = dict(timesteps=200_000, n_envs=4, seed=0, residual_scale=0.3, project="null",
@@ -43,7 +45,7 @@ SAC_DEFAULTS = dict(buffer_size=1_000_000, learning_starts=10_000, train_freq=1,
 def build_parser(prog="ppo_residual.py") -> argparse.ArgumentParser:
     """Command-line options of the trainer (``--help`` lists them with their defaults)."""
     ap = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0],
-                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                                 formatter_class=HelpFormatter)
     d = DEFAULTS
     ap.add_argument("--config", default=None,
                     help="JSON file of options (keys: option names with _), e.g. train/configs/*.json; "
@@ -55,34 +57,36 @@ def build_parser(prog="ppo_residual.py") -> argparse.ArgumentParser:
                     help="ideal variant: its NSB return is drawn on the learning curve")
     ap.add_argument("--variant", default=None, help="mission variant, e.g. hard (default: the mission's)")
     ap.add_argument("--env-kwargs", default="{}", help="JSON dict of extra mission kwargs")
-    ap.add_argument("--timesteps", type=int, default=d["timesteps"])
-    ap.add_argument("--n-envs", type=int, default=d["n_envs"])
+    ap.add_argument("--timesteps", type=int, default=d["timesteps"], help="training agent-env steps")
+    ap.add_argument("--n-envs", type=int, default=d["n_envs"], help="environments stepped in parallel")
     ap.add_argument("--vec", choices=["batched", "dummy", "subproc"], default="batched",
                     help="vectorization: one native batched env of --n-envs environments "
                          "(default), or SB3's DummyVecEnv / SubprocVecEnv of single envs")
-    ap.add_argument("--seed", type=int, default=d["seed"])
+    ap.add_argument("--seed", type=int, default=d["seed"], help="training seed (envs, policy)")
     ap.add_argument("--out", default=None, help="run folder (default runs/<env>-<mode>-s<seed>)")
     res = ap.add_mutually_exclusive_group()
     res.add_argument("--no-residual", action="store_true", help="PPO from scratch (no NSB expert)")
     ap.add_argument("--residual-scale", type=float, default=d["residual_scale"],
                     help="largest residual per axis, in action units (fraction of max speed)")
-    ap.add_argument("--project", choices=["null", "none"], default=d["project"])
+    ap.add_argument("--project", choices=["null", "none"], default=d["project"],
+                    help="residual projected into the null space of the protected tasks, or not")
     ap.add_argument("--levels", type=int, default=None,
                     help="protected priority levels (default: all active tasks but the lowest)")
-    ap.add_argument("--saturation", choices=["project", "uniform", "robot"], default="project")
+    ap.add_argument("--saturation", choices=["project", "uniform", "robot"], default="project",
+                    help="how the command is kept in each robot's speed disc (wrappers.residual)")
     ap.add_argument("--no-expert-obs", action="store_true", help="do not append the expert action")
     ap.add_argument("--multiagent", action="store_true",
                     help="one policy shared by all agents of the PettingZoo env")
     ap.add_argument("--vecnormalize", action=argparse.BooleanOptionalAction, default=True,
                     help="normalize observations and rewards")
-    ap.add_argument("--n-steps", type=int, default=d["n_steps"])
-    ap.add_argument("--batch-size", type=int, default=d["batch_size"])
-    ap.add_argument("--n-epochs", type=int, default=d["n_epochs"])
-    ap.add_argument("--learning-rate", type=float, default=d["learning_rate"])
-    ap.add_argument("--gamma", type=float, default=d["gamma"])
-    ap.add_argument("--gae-lambda", type=float, default=d["gae_lambda"])
-    ap.add_argument("--ent-coef", type=float, default=d["ent_coef"])
-    ap.add_argument("--clip-range", type=float, default=d["clip_range"])
+    ap.add_argument("--n-steps", type=int, default=d["n_steps"], help="PPO rollout steps per env and update")
+    ap.add_argument("--batch-size", type=int, default=d["batch_size"], help="PPO minibatch size")
+    ap.add_argument("--n-epochs", type=int, default=d["n_epochs"], help="PPO epochs per update")
+    ap.add_argument("--learning-rate", type=float, default=d["learning_rate"], help="Adam step size")
+    ap.add_argument("--gamma", type=float, default=d["gamma"], help="discount factor")
+    ap.add_argument("--gae-lambda", type=float, default=d["gae_lambda"], help="GAE lambda")
+    ap.add_argument("--ent-coef", type=float, default=d["ent_coef"], help="entropy bonus weight")
+    ap.add_argument("--clip-range", type=float, default=d["clip_range"], help="PPO ratio clip")
     ap.add_argument("--target-kl", type=float, default=None, help="stop an update's epochs past this KL")
     ap.add_argument("--log-std-init", type=float, default=None,
                     help="initial log std of the policy (default -1.0 residual, 0.0 scratch)")
@@ -95,23 +99,25 @@ def build_parser(prog="ppo_residual.py") -> argparse.ArgumentParser:
     ap.add_argument("--eval-episodes", type=int, default=4,
                     help="whole episodes (fixed seeds) per evaluation, whatever the entries per env")
     ap.add_argument("--checkpoint-freq", type=int, default=50_000, help="timesteps between checkpoints (0: off)")
-    ap.add_argument("--tensorboard", action=argparse.BooleanOptionalAction, default=True)
-    ap.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True)
-    ap.add_argument("--torch-threads", type=int, default=1)
+    ap.add_argument("--tensorboard", action=argparse.BooleanOptionalAction, default=True,
+                    help="write TensorBoard logs to the run folder")
+    ap.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True,
+                    help="progress bars (training, the NSB reference)")
+    ap.add_argument("--torch-threads", type=int, default=1, help="torch CPU threads")
     ap.add_argument("--warm-start", default=None,
                     help="DIR/model.zip of a previous run to start from (its policy and statistics)")
     ap.add_argument("--curve", action=argparse.BooleanOptionalAction, default=True,
                     help="write curve.png / curve.csv (learning curve with the NSB reference)")
     sac = ap.add_argument_group("SAC (--algo sac)")
     sd = SAC_DEFAULTS
-    sac.add_argument("--buffer-size", type=int, default=sd["buffer_size"])
+    sac.add_argument("--buffer-size", type=int, default=sd["buffer_size"], help="replay buffer transitions")
     sac.add_argument("--learning-starts", type=int, default=sd["learning_starts"],
                      help="transitions collected before the first update")
     sac.add_argument("--train-freq", type=int, default=sd["train_freq"], help="vector steps between updates")
     sac.add_argument("--gradient-steps", type=int, default=sd["gradient_steps"],
                      help="gradient steps per update")
-    sac.add_argument("--tau", type=float, default=sd["tau"])
-    sac.add_argument("--sac-batch-size", type=int, default=sd["sac_batch_size"])
+    sac.add_argument("--tau", type=float, default=sd["tau"], help="target network Polyak factor")
+    sac.add_argument("--sac-batch-size", type=int, default=sd["sac_batch_size"], help="SAC minibatch size")
     return ap
 
 
@@ -243,7 +249,9 @@ def train(args) -> dict:
             if args.progress:
                 print("reference: the zero residual (= NSB expert) on the evaluation seeds ...",
                       flush=True)
-            ret, _ = episode_returns("zero_residual", spec, list(range(eval_seed, eval_seed + args.eval_episodes)))
+            ret, _ = episode_returns("zero_residual", spec,
+                                     list(range(eval_seed, eval_seed + args.eval_episodes)),
+                                     progress="NSB reference" if args.progress else None)
             mean, std = float(ret.mean()), float(ret.std())
             reference = {"zero_residual_return_mean": mean, "zero_residual_return_std": std,
                          "episodes": int(ret.size)}

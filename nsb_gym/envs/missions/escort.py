@@ -12,7 +12,11 @@ Tasks, highest priority first
        feed-forward;
     3. :class:`~nsb_gym.controllers.Circle` around the target, sigma_d = r^2 / 2;
     4. :class:`~nsb_gym.controllers.Perimeter` around the target, sigma_d = n l (4.23; true
-       perimeter, see the erratum in its docstring).
+       perimeter, see the erratum in its docstring); or, with ``window_task="sides"``,
+       :class:`~nsb_gym.controllers.Sides`: every side at l (gain ``gain_sides``). The perimeter is
+       extremal at the regular polygon (its gradient vanishes there), so the sides settle slowly
+       (second order); the sides task drives each side to l directly
+       (``benchmarks/escort_window.py`` compares them).
 
 Variants
     ``"thesis"`` (default): at t = 13 s robot ``lost_robot`` is taken out of the arena (a failure),
