@@ -19,7 +19,9 @@ Configurations (config kwargs over the variant's; "priority" also reorders the t
 
 * ``default``: the mission as shipped (unicycle, two braking obstacle levels, per-robot speed
   saturation of the expert at 0.40 m/s);
-* ``no_braking``: ``braking=False`` (the two obstacle levels kept);
+* ``no_braking``: ``braking=False`` (the two obstacle levels and their activation ranges kept),
+  ``no_braking_no_range``: also active only inside d (two levels: the literal rule but for the
+  second level);
 * ``literal``: the thesis' literal obstacle rule (one level, inside d only, no braking);
 * ``no_obstacle``: no obstacle rows at all (safe distance 1 mm: never active);
 * ``uniform``: ``expert_saturation="uniform"``, one factor for every robot of an env;
@@ -60,6 +62,8 @@ _NO_OBSTACLE = dict(LITERAL_OBSTACLE_RULE, safe_distance=0.001)
 CONFIGS = {
     "default": {},
     "no_braking": dict(braking=False),
+    "no_braking_no_range": dict(braking=False, activation_range=None,
+                                obstacle_activation_range=None),
     "literal": dict(LITERAL_OBSTACLE_RULE),
     "no_obstacle": _NO_OBSTACLE,
     "uniform": dict(expert_saturation="uniform"),
@@ -182,7 +186,7 @@ def main(argv=None):
         f"switch -> switch + {args.window:g} s"
     print(f"rigid_formation {args.variant!r}, NSB expert, seeds {args.seed0}..{args.seed0 + args.seeds - 1}"
           f" (one batch), window: {win}")
-    print(f"{'config':<18} {'median cm':>9} {'max cm':>7} {'pre cm':>7} {'unrec':>5} "
+    print(f"{'config':<24} {'median cm':>9} {'max cm':>7} {'pre cm':>7} {'unrec':>5} "
           f"{'contacts':>8} {'s':>5}")
     for name in args.configs:
         t0 = time.perf_counter()
@@ -190,7 +194,7 @@ def main(argv=None):
                              priority=name.startswith("priority"),
                              augmented=name.startswith("augmented"), **CONFIGS[name])
         w = 100 * r["worst"]
-        print(f"{name:<18} {np.median(w):9.1f} {w.max():7.1f} {100 * np.median(r['pre']):7.2f} "
+        print(f"{name:<24} {np.median(w):9.1f} {w.max():7.1f} {100 * np.median(r['pre']):7.2f} "
               f"{int((~r['recovered']).sum()):5d} {int((r['contacts'] > 0).sum()):8d} "
               f"{time.perf_counter() - t0:5.0f}", flush=True)
 

@@ -30,7 +30,8 @@ def _fd_jacobian(f, p, h=1e-6):
 
 def _polygon(n, rng, c=(0.3, -0.2), r=0.4, jitter=0.15):
     ang = np.sort(rng.uniform(-np.pi, np.pi, n))
-    return np.asarray(c) + (r + jitter * rng.uniform(-1, 1, (n, 1))) * np.c_[np.cos(ang), np.sin(ang)]
+    rad = r + jitter * rng.uniform(-1, 1, (n, 1))
+    return np.asarray(c) + rad * np.c_[np.cos(ang), np.sin(ang)]
 
 
 @pytest.mark.parametrize("n", [3, 5, 6, 9])
@@ -78,7 +79,7 @@ def test_sides_batched_matches_single_and_finite_differences(seed):
         np.testing.assert_allclose(val[b][a], single.value(pa), atol=1e-15)
         np.testing.assert_array_equal(val[b][~a], 0.0)
 
-        def f(q, b=b):  # the batched value of env b, the others fixed
+        def f(q, b=b, a=a):  # the batched value of env b, the others fixed
             pp = p.copy()
             pp[b][a] = q
             return t.value(pp, alive)[b][a]

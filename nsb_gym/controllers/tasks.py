@@ -1238,8 +1238,13 @@ class Sides(Task):
         inv[:, n - 1] = self._inv_sq_b(np.maximum(dlast, 0.0))
         length_r = np.zeros((B, n))
         np.put_along_axis(length_r, order, length, axis=1)
+        # flat indices of the (B, n) gathers of the solves (take_along_axis costs more at n = 6)
+        off = (np.arange(B) * n)[:, None]
+        fo = (order + off).ravel()
         return _BState(g, order=order, k=k, prev=prev, nxt=nxt, corner=corner, u=u,
-                       slot=slot, C=C, W=W, F=F, G=G, inv=inv, length=length_r)
+                       slot=slot, C=C, W=W, F=F, G=G, inv=inv, length=length_r, fo=fo,
+                       fp=fo[(prev + off).ravel()], fn=(nxt + off).ravel(),
+                       fs=(slot + off).ravel())
 
     def _m_b(self, s):
         return s.n
@@ -1253,8 +1258,9 @@ class Sides(Task):
     def _solve(self, s, x):
         """(J J^T)^{-1} x for x (B, n) in angle order, the same order out (0 past the corners)."""
         n = s.n
-        y = np.zeros_like(x)
-        np.put_along_axis(y, s.slot, np.where(s.corner, x, 0.0), axis=1)
+        y = np.empty(x.size)
+        y[s.fs] = np.where(s.corner, x, 0.0).ravel()
+        y = y.reshape(x.shape)
         for j in range(n - 1):
             y[:, n - 1] -= s.G[:, j] * y[:, j]
             if j < n - 2:
@@ -1266,25 +1272,24 @@ class Sides(Task):
             if j < n - 2:
                 r -= s.C[:, j] * z[:, j + 1]
             z[:, j] = r * s.inv[:, j]
-        return np.where(s.corner, np.take_along_axis(z, s.slot, axis=1), 0.0)
+        return np.where(s.corner, z.ravel()[s.fs].reshape(z.shape), 0.0)
 
     def _jt(self, s, z):
         """J^T z for z (B, n) in angle order: robot k_j gets z_j u_j - z_j+1 u_j+1."""
         w = z * s.u
-        out = w - np.take_along_axis(w, s.nxt, axis=1)
-        out = np.where(s.corner, out, 0.0)
-        v = np.empty_like(out)
-        np.put_along_axis(v, s.order, out, axis=1)
-        return v
+        out = np.where(s.corner, w - w.ravel()[s.fn].reshape(w.shape), 0.0)
+        v = np.empty(out.size, dtype=np.complex128)
+        v[s.fo] = out.ravel()
+        return v.reshape(out.shape)
 
     def _pinv_b(self, s, x):
-        xs = np.take_along_axis(np.asarray(x, dtype=np.float64), s.order, axis=1)
+        xs = np.ascontiguousarray(x, dtype=np.float64).ravel()[s.fo].reshape(s.B, s.n)
         return _bf(self._jt(s, self._solve(s, xs)))
 
     def _null_b(self, s, v):
         vz = _bz(v)
-        q = np.take_along_axis(vz, s.order, axis=1)
-        jv = _zdot(s.u, q - np.take_along_axis(q, s.prev, axis=1))
+        flat = vz.ravel()
+        jv = _zdot(s.u, (flat[s.fo] - flat[s.fp]).reshape(vz.shape))
         return _bf(vz - self._jt(s, self._solve(s, np.where(s.corner, jv, 0.0))))
 
 

@@ -57,18 +57,18 @@ class NSBTaskClass(TaskClass):
 
     def max_steps(self, env: EnvBase) -> int:
         """The episode's steps: the mission's ``duration / dt``."""
-        cfg = env.venv.config  # type: ignore[attr-defined]
+        cfg = env.venv.config
         return int(round(cfg.duration / cfg.dt))
 
     def has_render(self, env: EnvBase) -> bool:
         return False
 
     def group_map(self, env: EnvBase) -> dict[str, list[str]]:
-        return {env.group: [f"robot_{i}" for i in range(env.n_agents)]}  # type: ignore[attr-defined]
+        return {env.group: [f"robot_{i}" for i in range(env.n_agents)]}
 
     def observation_spec(self, env: EnvBase) -> Composite:
         """The group's ``observation`` only (``alive`` and the infos are not policy inputs)."""
-        group = env.group  # type: ignore[attr-defined]
+        group = env.group
         spec = env.full_observation_spec_unbatched
         return Composite({group: Composite({"observation": spec[group, "observation"].clone()},
                                            shape=spec[group].shape)})

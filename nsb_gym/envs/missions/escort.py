@@ -210,7 +210,8 @@ class EscortScenario(Scenario):
     def stack(self, snap):
         c = self._update(snap)
         circle, perimeter = self._sigma_d(snap.positions.shape[0])
-        window = (self.perimeter, perimeter) if self.sides is None else (self.sides, self.cfg.window)
+        window = (self.perimeter, perimeter) if self.sides is None else \
+            (self.sides, self.cfg.window)
         return self.levels.rows() + [(self.barycenter, c, snap.ball_velocity),
                                      (self.circle, circle), window]
 
@@ -385,7 +386,8 @@ class EscortBatch(BatchScenario):
         n = snap.alive.shape[1]
         circle = np.repeat(self._sigma_c[k][:, None], n, axis=1)  # (B, n) row slots
         perimeter = self._sigma_p[k][:, None]  # (B, 1)
-        window = (self.perimeter, perimeter) if self.sides is None else (self.sides, self.cfg.window)
+        window = (self.perimeter, perimeter) if self.sides is None else \
+            (self.sides, self.cfg.window)
         return self.levels.rows() + [(self.barycenter, c, snap.ball_velocity),
                                      (self.circle, circle), window]
 
