@@ -9,7 +9,7 @@ from __future__ import annotations
 import importlib
 from types import ModuleType
 
-__all__ = ["MISSIONS", "GYM_IDS", "BATCHED", "BATCH_ONLY", "SINGLE_ROBOT", "load",
+__all__ = ["MISSIONS", "GYM_IDS", "BATCHED", "BATCH_ONLY", "SINGLE_ROBOT", "REVISIONS", "load",
            "register_all"]
 
 #: mission name -> Gymnasium id (the module is ``nsb_gym.envs.<name>_v0``)
@@ -32,6 +32,9 @@ BATCHED = ("barycenter_variance", "rigid_formation", "circular_formation", "esco
 BATCH_ONLY = ("vessel_fleet", "manet", "move_to_goal", "kick_to_goal")
 #: missions of one robot (thesis chapter 3): their configs refuse ``n_robots`` other than 1
 SINGLE_ROBOT = ("move_to_goal", "kick_to_goal")
+#: later revisions of a mission (CHANGELOG.md's versioning policy): id -> module; the v0 ids
+#: above keep their defaults
+REVISIONS = {"nsb_gym/Escort-v1": "escort_v1"}
 
 
 def load(name: str) -> ModuleType:
@@ -53,3 +56,7 @@ def register_all() -> None:
         vec = f"nsb_gym.envs.{name}_v0:VectorEnv" if name in BATCHED else None
         gymnasium.register(id=gid, entry_point=f"nsb_gym.envs.{name}_v0:GymEnv",
                            vector_entry_point=vec)
+    for gid, module in REVISIONS.items():
+        if gid not in gymnasium.registry:
+            gymnasium.register(id=gid, entry_point=f"nsb_gym.envs.{module}:GymEnv",
+                               vector_entry_point=f"nsb_gym.envs.{module}:VectorEnv")

@@ -23,6 +23,8 @@ Needs the ``torchrl`` extra (``pip install nsb-gym[torchrl]``).
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from .._extras import require
@@ -173,7 +175,8 @@ class NSBTorchRLEnv(EnvBase):
         g, dev = self.group, self.device
         alive = np.asarray(info["alive"], dtype=bool)[:, :n, None]
         leaves = _leaf_infos(info)
-        out: dict[str, Any] = {g: {"observation": torch.as_tensor(np.asarray(obs, np.float32).reshape(B, n, -1),
+        out: dict[str, Any]  # the TensorDict's nested entries
+        out = {g: {"observation": torch.as_tensor(np.asarray(obs, np.float32).reshape(B, n, -1),
                                                   device=dev),
                    "alive": torch.as_tensor(alive, device=dev)},
                "info": {key: torch.as_tensor(np.asarray(leaves[key], np.float64), device=dev)
