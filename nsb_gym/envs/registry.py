@@ -47,7 +47,8 @@ def load(name: str) -> ModuleType:
 def register_all() -> None:
     """Register the centralized Gymnasium ids (idempotent). No ``TimeLimit`` is added: every env
     truncates itself after its variant's ``duration`` (a fixed ``max_episode_steps`` would cut
-    a longer variant or a ``duration=`` override short)."""
+    a longer variant or a ``duration=`` override short); ``env.spec.max_episode_steps`` is that
+    cutoff (:mod:`nsb_gym.envs.core.spec`)."""
     import gymnasium
 
     for name, gid in MISSIONS.items():

@@ -15,11 +15,12 @@ import numpy as np
 from gymnasium import spaces
 
 from .base import RENDER_MODES, MissionEnvCore
+from .spec import CutoffSpec
 
 __all__ = ["CentralizedEnv"]
 
 
-class CentralizedEnv(MissionEnvCore, gym.Env):
+class CentralizedEnv(CutoffSpec, MissionEnvCore, gym.Env):
     """Gymnasium environment of one NSB mission, all robots commanded by one policy."""
 
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": 10}

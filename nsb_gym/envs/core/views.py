@@ -28,6 +28,7 @@ from pettingzoo import ParallelEnv
 
 from .base import RENDER_MODES, as_real_array
 from .replay import ReplayCopy
+from .spec import CutoffSpec
 
 __all__ = ["BatchGymEnv", "BatchParallelEnv", "single_api"]
 
@@ -128,7 +129,7 @@ class _BatchViewCore(ReplayCopy):
         self._vec.close()
 
 
-class BatchGymEnv(_BatchViewCore, gym.Env):
+class BatchGymEnv(CutoffSpec, _BatchViewCore, gym.Env):
     """Gymnasium env of one mission on the batched core, B = 1 (see the module docstring)."""
 
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": 10}
