@@ -31,7 +31,7 @@ $(RLLIB_STAMP): pyproject.toml
 	$(PYTHON) -m venv $(RLLIB_VENV)
 	$(RLLIB_VENV)/bin/python -m pip install --upgrade pip
 	$(RLLIB_VENV)/bin/python -m pip install torch==2.13.0
-	$(RLLIB_VENV)/bin/python -m pip install -e ".[rllib,dev]"
+	$(RLLIB_VENV)/bin/python -m pip install -e ".[rllib,dev]" torch==2.13.0
 	touch $(RLLIB_STAMP)
 
 test-rllib: $(RLLIB_STAMP)

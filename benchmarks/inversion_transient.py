@@ -184,7 +184,8 @@ def main(argv=None):
     args = ap.parse_args(argv)
     win = "switch -> |e_f| < success_formation (or the end)" if args.window is None else \
         f"switch -> switch + {args.window:g} s"
-    print(f"rigid_formation {args.variant!r}, NSB expert, seeds {args.seed0}..{args.seed0 + args.seeds - 1}"
+    last = args.seed0 + args.seeds - 1
+    print(f"rigid_formation {args.variant!r}, NSB expert, seeds {args.seed0}..{last}"
           f" (one batch), window: {win}")
     print(f"{'config':<24} {'median cm':>9} {'max cm':>7} {'pre cm':>7} {'unrec':>5} "
           f"{'contacts':>8} {'s':>5}")

@@ -25,7 +25,8 @@ GID = "nsb_gym/RigidFormation-v0"
 
 @pytest.mark.parametrize("value", ["per_robot", "", "UNIFORM", 1, None])
 def test_an_unknown_expert_saturation_is_a_clear_error(value):
-    with pytest.raises(ValueError, match=r"expert_saturation: expected one of \['robot', 'uniform'\]"):
+    msg = r"expert_saturation: expected one of \['robot', 'uniform'\]"
+    with pytest.raises(ValueError, match=msg):
         gym.make(GID, expert_saturation=value)
     with pytest.raises(ValueError, match=r"\bexpert_saturation\b"):
         rigid_formation_v0.VectorEnv(num_envs=2, expert_saturation=value)
@@ -74,8 +75,8 @@ def test_the_single_env_uniform_saturation_is_the_batch_one():
     rng = np.random.default_rng(3)
     v = _random_commands(rng, B=16)
     for b in range(16):
-        assert np.allclose(_saturate_uniform_single(v[b], 0.4), _saturate_uniform(v[b:b + 1], 0.4)[0],
-                           rtol=1e-14, atol=0)
+        assert np.allclose(_saturate_uniform_single(v[b], 0.4),
+                           _saturate_uniform(v[b:b + 1], 0.4)[0], rtol=1e-14, atol=0)
     assert _saturate_uniform_single(np.zeros((0, 2)), 0.4).shape == (0, 2)
 
 

@@ -12,6 +12,10 @@ adds a ``TimeLimit`` of the same length, which never cuts).
 from __future__ import annotations
 
 import dataclasses
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from .config import GroundConfig
 
 __all__ = ["CutoffSpec"]
 
@@ -20,6 +24,8 @@ class CutoffSpec:
     """Mixin of the single Gymnasium envs: ``spec.max_episode_steps`` is ``config.max_steps``."""
 
     _spec = None
+    if TYPE_CHECKING:  # given by the env class it mixes into
+        config: GroundConfig
 
     @property
     def spec(self):

@@ -39,6 +39,14 @@ them but pay in the noise-free variants: a few seeds stall in the symmetric loca
 4.1.7 (two robots meeting head-on, or one wedged between two) that the thesis says noise resolves.
 ``python benchmarks/fidelity.py --mission rigid_formation [--variant V]`` prints both rules.
 
+Inversion transient (issue 16): the barycenter leaves sigma_b,d by 11.8 cm (median over seeds
+0-47, max 19.3) between the 50 s switch and the formation's return under 0.05 m, where the thesis
+reports it kept low. Mostly the obstacle rows: the nested composition (3.7) projects the
+formation's zero-mean velocity by the obstacle rows' N_1, which gives it a mean (up to 0.24 m/s).
+Without obstacle rows it is 3.0 cm (the unicycle; holonomic 0.1 cm). With
+``expert_saturation="uniform"`` it is 2.2 cm without obstacle rows but 13.4 cm with them.
+``python benchmarks/inversion_transient.py`` prints the table per source.
+
 Agent features (entries 7-10): barycenter error (2, m, shared) and the agent's own formation
 error, its slot offset minus its offset from the barycenter (2, m).
 
