@@ -23,7 +23,7 @@ test: $(STAMP)
 	$(PY) -m pytest -q -n 2
 
 # train/rllib_ppo.py's test in its own venv: the rllib extra's ray pins gymnasium 1.2.2, so it is
-# not in .venv (`all` has gymnasium 1.4); about 40 s once the venv is built
+# not in .venv (`all` has gymnasium 1.4); the test takes 40-75 s on this busy 2-core machine
 RLLIB_VENV ?= .venv-rllib
 RLLIB_STAMP := $(RLLIB_VENV)/.installed
 
