@@ -649,10 +649,12 @@ class ResidualNSBVector(VectorWrapper):
         e = self.core.expert() if expert is None else expert
         return np.concatenate([obs, e.reshape(e.shape[0], -1).astype(np.float32)], axis=1)
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    # seed as VectorWrapper.reset takes it (an int, one per env, or None) in every gymnasium >= 1.2
+    def reset(self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None
               ) -> tuple[Any, dict[str, Any]]:
         """Reset every env; observations gain the expert action if ``expert_in_obs``."""
-        obs, info = self.env.reset(seed=seed, options=options)
+        # the native batched env takes one seed per env too; VectorEnv.reset's stub says int
+        obs, info = self.env.reset(seed=seed, options=options)  # type: ignore[arg-type]
         self.n_broken[:] = 0
         self._resetting[:] = False
         return self._obs(obs), info
@@ -690,8 +692,9 @@ class ResidualNSBVector(VectorWrapper):
         out = self.env.step(u)
         return out, self._final_expert
 
-    def step(self, actions: ArrayLike) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
-        """Step with expert + residual in every env; the report goes into ``info``."""
+    def step(self, actions: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
+        """Step with expert + residual in every env (``actions`` array-like (B, d n)); the report
+        goes into ``info``."""
         u = self.actions(actions)
         rep = self._report
         assert rep is not None  # set by actions()
