@@ -63,5 +63,14 @@ def test_demo_names_its_files_by_the_variant_run(tmp_path):
     pytest.importorskip("imageio")
     from nsb_gym.demo import demo
 
-    res = demo("move_to_goal", out=str(tmp_path), method="nsb")
+    import nsb_gym.demo as demo_mod
+
+    real = demo_mod.run_expert
+    # a 2 s episode: the file name, not the run, is under test
+    demo_mod_run = lambda *a, **k: real(*a, duration=2.0, **k)  # noqa: E731
+    demo_mod.run_expert = demo_mod_run
+    try:
+        res = demo("move_to_goal", out=str(tmp_path), method="nsb")
+    finally:
+        demo_mod.run_expert = real
     assert res["gif"].endswith("move_to_goal_thesis_nsb.gif")
