@@ -66,3 +66,29 @@ def test_sides_error_at_the_end_of_the_push_window(gid):
         assert (np.asarray(sides) < 0.02).mean() >= 7 / 8
     else:
         assert (np.asarray(sides) < 0.02).mean() <= 1 / 8
+
+
+def test_copies_and_pickles_keep_the_spec():
+    import pickle
+
+    env = _make("nsb_gym/Escort-v1")
+    env.reset(seed=0)
+    for twin in (copy.deepcopy(env.unwrapped), pickle.loads(pickle.dumps(env)).unwrapped):
+        assert twin.spec is not None and twin.spec.id == "nsb_gym/Escort-v1"
+        assert twin.spec.max_episode_steps == env.unwrapped.spec.max_episode_steps
+
+
+def test_trainers_name_the_v0_equivalent_of_a_revision():
+    from nsb_gym.training.common import make_gym_env
+
+    with pytest.raises(ValueError, match=r"nsb_gym/Escort-v0.*window_task"):
+        make_gym_env({"env": "nsb_gym/Escort-v1"})
+
+
+def test_record_takes_a_revision(tmp_path):
+    pytest.importorskip("minari")
+    from nsb_gym.training.record import record_dataset
+
+    ds = record_dataset("nsb_gym/Escort-v1", 1, path=str(tmp_path), env_kwargs={"duration": 0.5})
+    assert ds.spec.dataset_id == "nsb_gym/escort/thesis-nsb-v1"
+    assert ds.recover_environment().unwrapped.config.window_task == "sides"

@@ -69,3 +69,15 @@ def test_optional_blocks_hold_the_expert_and_the_last_actions():
 def test_vessel_own_block_names_the_body_velocities():
     u = gym.make(MISSIONS["vessel_fleet"]).unwrapped
     assert u.obs_slices["body_velocity"] == slice(6, 9)
+
+
+@pytest.mark.parametrize("opts", [{"expert_in_obs": True}, {"obs_history": 2}])
+def test_force_actions_widen_the_action_blocks(opts):
+    vec = gym.make_vec(MISSIONS["vessel_fleet"], num_envs=2, vectorization_mode="vector_entry_point",
+                       action="force", **opts)
+    obs, _ = vec.reset(seed=0)
+    obs, *_ = vec.step(np.zeros(vec.action_space.shape, np.float32))
+    sl = vec.unwrapped.obs_slices
+    last = list(sl.values())[-1]
+    assert last.stop == obs.shape[1] // vec.unwrapped.n_robots
+    assert last.stop - last.start == 3 * opts.get("obs_history", 1)

@@ -49,3 +49,16 @@ def test_remade_from_its_spec_the_env_runs_the_same_episode():
         if ta or tra:
             break
     assert n == 15
+
+
+@pytest.mark.parametrize("name", sorted(MISSIONS))
+def test_copies_and_pickles_keep_the_spec(name):
+    import copy
+    import pickle
+
+    env = gym.make(MISSIONS[name])
+    env.reset(seed=0)
+    for twin in (copy.deepcopy(env.unwrapped), pickle.loads(pickle.dumps(env)).unwrapped,
+                 copy.deepcopy(env).unwrapped):
+        assert twin.spec is not None and twin.spec.id == MISSIONS[name]
+        assert twin.spec.max_episode_steps == env.spec.max_episode_steps

@@ -27,6 +27,15 @@ __all__ = ["make_gym_env", "make_parallel_env", "make_vec_env", "load_spec", "la
 def _check_id(env_id: str) -> str:
     import nsb_gym  # noqa: F401  (registers the ids)
 
+    from ..envs.registry import REVISIONS
+
+    if env_id in REVISIONS:  # the trainers build envs from the mission's v0 module
+        import importlib
+
+        defaults = importlib.import_module(f"nsb_gym.envs.{REVISIONS[env_id]}").V1_DEFAULTS
+        v0 = env_id.rsplit("-v", 1)[0] + "-v0"
+        raise ValueError(f"env: {env_id!r} is {v0!r} with {defaults}; the trainers take it as "
+                         f"--env {v0} --env-kwargs '{json.dumps(defaults)}'")
     if env_id not in GYM_IDS:
         raise ValueError(f"env: {env_id!r} is not an nsb_gym id; expected one of {sorted(GYM_IDS)}")
     return GYM_IDS[env_id]

@@ -36,7 +36,7 @@ import numpy as np
 
 from .._extras import require
 from ..controllers import METHODS
-from ..envs.registry import GYM_IDS, MISSIONS
+from ..envs.registry import GYM_IDS, MISSIONS, REVISIONS
 
 __all__ = ["record_dataset", "default_dataset_id", "load", "episode_seeds", "datasets_path",
            "resolve_env_id"]
@@ -46,7 +46,7 @@ def resolve_env_id(env: str) -> str:
     """A mission name (``rigid_formation``) or an nsb_gym Gymnasium id -> the Gymnasium id."""
     if env in MISSIONS:
         return MISSIONS[env]
-    if env in GYM_IDS:
+    if env in GYM_IDS or env in REVISIONS:
         return env
     raise ValueError(f"env: unknown mission or id {env!r}; expected a mission "
                      f"({', '.join(sorted(MISSIONS))}) or an id ({', '.join(sorted(GYM_IDS))})")
@@ -156,7 +156,8 @@ def record_dataset(env_id: str, episodes: int, variant: str | None = None, metho
     from .. import __version__
 
     gid = resolve_env_id(env_id)
-    mission = GYM_IDS[gid]
+    revision = int(gid.rsplit("-v", 1)[1])  # a later revision (Escort-v1) records as version 1
+    mission = GYM_IDS[gid.rsplit("-v", 1)[0] + "-v0"]
     if method not in METHODS:
         raise ValueError(f"method: unknown expert method {method!r}; expected one of {METHODS}")
     if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
@@ -172,7 +173,7 @@ def record_dataset(env_id: str, episodes: int, variant: str | None = None, metho
         core: Any = env.unwrapped  # the mission env (its config, its expert)
         variant = core.config.variant
         if dataset_id is None:
-            dataset_id = default_dataset_id(mission, variant, method)
+            dataset_id = default_dataset_id(mission, variant, method, version=revision)
         _check_dataset_id(dataset_id)
         from minari.storage import get_dataset_path
 

@@ -67,6 +67,11 @@ class Embodiment(ABC):
     #: entries of one robot's action (a planar velocity reference: 2)
     action_dim = 2
 
+    @classmethod
+    def action_dim_of(cls, cfg) -> int:
+        """The action entries per robot that config ``cfg`` gives (before an instance exists)."""
+        return cls.action_dim
+
     def command(self, actions: np.ndarray) -> np.ndarray:
         """The commands (B, n, action_dim) that the validated actions (B, n, action_dim) in
         [-1, 1] ask for. Default: a planar velocity reference, the action clipped to [-1, 1],
@@ -249,6 +254,11 @@ class Vessel(Embodiment):
     own_size = 9
     own_names: tuple = (("position", 2), ("heading_cos_sin", 2), ("velocity", 2),
                         ("body_velocity", 3))
+
+    @classmethod
+    def action_dim_of(cls, cfg) -> int:
+        """3 (surge, sway, yaw forces) with ``action="force"``, else 2 (a planar velocity)."""
+        return 3 if getattr(cfg, "action", "velocity") == "force" else 2
     RULES = dict(Embodiment.RULES, vessel_model=choice("linear", "nonlinear"),
                  actuation=choice("auto", "full", "under"), action=choice("velocity", "force"),
                  current=_triple(real()), current_variation=real(0.0, 1.0),
@@ -274,7 +284,7 @@ class Vessel(Embodiment):
             Gamma=cfg.adaptation_gains, actuation=cfg.actuation,
             filter_time_constant=cfg.reference_filter)
         self.force = cfg.action == "force"
-        self.action_dim = 3 if self.force else 2
+        self.action_dim = self.action_dim_of(cfg)
         self.tau_max = np.asarray(TAU_MAX, float)
         mp = cfg.maneuver_period
         self.every = 1 if mp is None else max(1, int(round(mp / cfg.dt_physics)))

@@ -37,7 +37,7 @@ def obs_size(cfg, n_features: int) -> int:
 
     emb = EMBODIMENTS.get(cfg.drive)
     own = 6 if emb is None else emb.own_size
-    a = 2 if emb is None else emb.action_dim
+    a = 2 if emb is None else emb.action_dim_of(cfg)
     expert = a if cfg.expert_in_obs else 0
     return own + 1 + n_features + 3 * cfg.n_neighbours + 3 * cfg.n_obstacles + expert + \
         a * cfg.obs_history
@@ -65,7 +65,7 @@ def obs_slices(cfg, feature_names, own_names=None) -> dict:
     if own_names is None:
         own_names = getattr(emb, "own_names", (("position", 2), ("heading_cos_sin", 2),
                                                ("velocity", 2)))
-    a = 2 if emb is None else emb.action_dim
+    a = 2 if emb is None else emb.action_dim_of(cfg)
     blocks = list(own_names) + [("alive", 1)] + list(feature_names) + [
         ("neighbours", 3 * cfg.n_neighbours), ("obstacles", 3 * cfg.n_obstacles)]
     if cfg.expert_in_obs:

@@ -32,7 +32,8 @@ import numpy as np
 __all__ = ["ReplayCopy"]
 
 #: attributes of the original that a copy keeps as they are (set from outside, e.g. by gym.make)
-_CARRIED = ("spec", "_np_random_seed")
+#: (``_spec``: where the single Gymnasium envs' ``spec`` property keeps it, see ``spec.py``)
+_CARRIED = ("spec", "_spec", "_np_random_seed")
 
 
 class ReplayCopy:
