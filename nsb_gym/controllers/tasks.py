@@ -874,6 +874,23 @@ def _as_points_or_point(c, name: str):
     return _as_center(a, name), None
 
 
+def _point_property(name: str, doc: str) -> property:
+    """The reference point ``name`` of a task (Circle's centre, the escort's target): a (2,) point,
+    or one per env (B, 2) for batches, kept as ``_<name>`` (single path) and ``_<name>_b``."""
+    single, per_env = f"_{name}", f"_{name}_b"
+
+    def get(self) -> np.ndarray:
+        b = getattr(self, per_env)
+        return getattr(self, single) if b is None else b
+
+    def put(self, c: ArrayLike) -> None:
+        a, b = _as_points_or_point(c, name)
+        setattr(self, single, a)
+        setattr(self, per_env, b)
+
+    return property(get, put, doc=doc)
+
+
 def _batch_point(point, per_env, B: int, name: str):
     """The task's point for a batch of B envs as x + iy: a complex, or (B, 1) complex per env."""
     if per_env is None:
@@ -911,14 +928,8 @@ class Circle(Task):
         super().__init__(gain, **kwargs)
         self.center = center
 
-    @property
-    def center(self) -> np.ndarray:
-        """Circle centre c, (2,) in m, or one per env (B, 2) for batches (set by copy)."""
-        return self._center if self._center_b is None else self._center_b
-
-    @center.setter
-    def center(self, c: ArrayLike) -> None:
-        self._center, self._center_b = _as_points_or_point(c, "center")
+    center = _point_property(
+        "center", "Circle centre c, (2,) in m, or one per env (B, 2) for batches (set by copy).")
 
     @staticmethod
     def sigma_d_for_radius(radius: float, n: int) -> np.ndarray:
@@ -990,6 +1001,35 @@ class _PerimeterState:
         self.n, self.row, self.length = n, row, length
 
 
+def _polygon_b(g, target, target_b):
+    """The polygon of each env's alive robots in angle order around the target (the dead sort
+    last), for :class:`Perimeter` and :class:`Sides` on a batch ``g``.
+
+    Returns ``order`` (B, n) the robots by angle, ``j`` = arange(n), ``k`` (B, 1) the corners
+    (at least 1), ``prev`` = (j - 1) % k, ``corner`` (B, n) j < count, the side lengths
+    |p_kj - p_kj-1| (B, n) (0 past the corners) and their unit vectors ``u`` (B, n) complex."""
+    B, n = g.B, g.n
+    rel = g.z - _batch_point(target, target_b, B, "target")
+    ang = np.arctan2(rel.imag, rel.real)
+    if not g.full:
+        ang = np.where(g.alive, ang, np.inf)
+    order = np.argsort(ang, axis=1, kind="stable")  # alive robots first, by angle
+    q = np.take_along_axis(g.z, order, axis=1)
+    j = np.arange(n)
+    k = np.maximum(g.count.astype(np.intp)[:, None], 1)  # env b's polygon: count[b] corners
+    prev = (j - 1) % k
+    corner = j < g.count[:, None]
+    side = q - np.take_along_axis(q, prev, axis=1)  # side_j = p_kj - p_kj-1
+    if not g.full:
+        side = np.where(corner, side, 0.0)
+    length = np.sqrt(_zdot(side, side))
+    u = np.zeros((B, n), dtype=np.complex128)
+    pos = length > 0
+    np.divide(side.real, length, out=u.real, where=pos)
+    np.divide(side.imag, length, out=u.imag, where=pos)
+    return order, j, k, prev, corner, length, u
+
+
 class Perimeter(Task):
     r"""Perimeter of the polygon of the robots ordered by angle around ``target`` (escort, 4.1.6).
 
@@ -1010,14 +1050,9 @@ class Perimeter(Task):
         super().__init__(gain, **kwargs)
         self.target = target
 
-    @property
-    def target(self) -> np.ndarray:
-        """Point the robots are ordered around, (2,) in m, or one per env (B, 2) (set by copy)."""
-        return self._target if self._target_b is None else self._target_b
-
-    @target.setter
-    def target(self, c: ArrayLike) -> None:
-        self._target, self._target_b = _as_points_or_point(c, "target")
+    target = _point_property(
+        "target", "Point the robots are ordered around, (2,) in m, or one per env (B, 2) (set by "
+        "copy).")
 
     @staticmethod
     def sigma_d_for_window(window: float, n: int) -> np.ndarray:
@@ -1060,23 +1095,7 @@ class Perimeter(Task):
     def _prepare_b(self, p, alive, shared):
         g = _batch(p, alive, shared)
         B, n = g.B, g.n
-        rel = g.z - _batch_point(self._target, self._target_b, B, "target")
-        ang = np.arctan2(rel.imag, rel.real)
-        if not g.full:
-            ang = np.where(alive, ang, np.inf)
-        order = np.argsort(ang, axis=1, kind="stable")  # alive robots first, by angle
-        q = np.take_along_axis(g.z, order, axis=1)
-        j = np.arange(n)
-        k = np.maximum(g.count, 1.0).astype(np.intp)[:, None]  # env b's polygon: count[b] corners
-        side = q - np.take_along_axis(q, (j - 1) % k, axis=1)  # side_j = p_kj - p_kj-1
-        corner = j < g.count[:, None]
-        if not g.full:
-            side = np.where(corner, side, 0.0)
-        length = np.sqrt(_zdot(side, side))
-        u = np.zeros((B, n), dtype=np.complex128)
-        pos = length > 0
-        np.divide(side.real, length, out=u.real, where=pos)
-        np.divide(side.imag, length, out=u.imag, where=pos)
+        order, j, k, prev, corner, length, u = _polygon_b(g, self._target, self._target_b)
         row_sorted = u - np.take_along_axis(u, (j + 1) % k, axis=1)  # u_j - u_j+1
         if not g.full:
             row_sorted = np.where(corner, row_sorted, 0.0)
@@ -1128,14 +1147,9 @@ class Sides(Task):
         super().__init__(gain, **kwargs)
         self.target = target
 
-    @property
-    def target(self) -> np.ndarray:
-        """Point the robots are ordered around, (2,) in m, or one per env (B, 2) (set by copy)."""
-        return self._target if self._target_b is None else self._target_b
-
-    @target.setter
-    def target(self, c: ArrayLike) -> None:
-        self._target, self._target_b = _as_points_or_point(c, "target")
+    target = _point_property(
+        "target", "Point the robots are ordered around, (2,) in m, or one per env (B, 2) (set by "
+        "copy).")
 
     @staticmethod
     def sigma_d_for_window(window: float, n: int) -> np.ndarray:
@@ -1190,25 +1204,9 @@ class Sides(Task):
     def _prepare_b(self, p, alive, shared):
         g = _batch(p, alive, shared)
         B, n = g.B, g.n
-        rel = g.z - _batch_point(self._target, self._target_b, B, "target")
-        ang = np.arctan2(rel.imag, rel.real)
-        if not g.full:
-            ang = np.where(alive, ang, np.inf)
-        order = np.argsort(ang, axis=1, kind="stable")  # alive robots first, by angle
-        q = np.take_along_axis(g.z, order, axis=1)
-        j = np.arange(n)
+        order, j, k, prev, corner, length, u = _polygon_b(g, self._target, self._target_b)
         cnt = g.count.astype(np.intp)[:, None]
-        k = np.maximum(cnt, 1)
-        prev, nxt = (j - 1) % k, (j + 1) % k
-        corner = j < cnt
-        side = q - np.take_along_axis(q, prev, axis=1)  # side_j = p_kj - p_kj-1
-        if not g.full:
-            side = np.where(corner, side, 0.0)
-        length = np.sqrt(_zdot(side, side))
-        u = np.zeros((B, n), dtype=np.complex128)
-        pos = length > 0
-        np.divide(side.real, length, out=u.real, where=pos)
-        np.divide(side.imag, length, out=u.imag, where=pos)
+        nxt = (j + 1) % k
         a = 2.0 * _zdot(u, u)  # |row_j|^2: 2, or 0 for a zero side
         b = -_zdot(u, np.take_along_axis(u, prev, axis=1))  # (J J^T)_{j, j-1}
         slot = np.where(j < k - 1, j, np.where(j == k - 1, n - 1, j - 1))
