@@ -30,6 +30,7 @@ from ...controllers import METHODS, combine
 from ...controllers.obstacle import _DENSE_ROBOTS_MAX as _DENSE_MAX
 from ...controllers.obstacle import closest_obstacles
 from ...controllers.unicycle import point_offset_control, quantize, saturate_unicycle
+from .batch_sim import _saturate_uniform  # the batched rule serves (n, 2) too: one rule
 from .geometry import check_inside
 from .observe import kd_neighbours, pair_sq_distances
 from .scenario import Snapshot, StepMetrics
@@ -49,15 +50,6 @@ def _saturate_rows(v, max_speed):
         return v
     scale = np.minimum(1.0, np.divide(max_speed, norm, out=np.ones_like(norm), where=over))
     return v * scale[:, None]
-
-
-def _saturate_uniform(v, max_speed):
-    """Uniform saturation of a float64 (n, 2) array at a scalar ``max_speed``: every row scaled
-    by one factor ``min(1, max_speed / max_i |v_i|)`` (directions, ratios between robots and the
-    mean velocity's direction kept); returned as it is when no row exceeds the limit."""
-    norm = np.sqrt(np.einsum("ij,ij->i", v, v))
-    top = norm.max(initial=0.0)
-    return v if top <= max_speed else v * (max_speed / top)
 
 
 class MissionSim:
