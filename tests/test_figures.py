@@ -187,7 +187,10 @@ def test_overlay_is_on_by_default_and_shows_time_and_task_errors():
     diff = (on != off).any(axis=2)
     assert diff.sum() > 200
     ys, xs = np.nonzero(diff)
-    assert ys.max() < 100 and xs.max() < 240  # the panel, top left
+    h = on.shape[0]
+    panel, bar = ys < 100, ys > h - 30  # the panel top left, the scale bar bottom left
+    assert (panel | bar).all() and panel.any() and bar.any()
+    assert xs[panel].max() < 240 and xs[bar].max() < 200
     assert Renderer.overlay is True  # the class default is untouched
     env.close()
 
@@ -260,3 +263,14 @@ def test_batched_and_single_frames_agree_with_trails_and_overlay():
         a, b = venv.render(), single.render()
     np.testing.assert_array_equal(a, b)
     venv.close()
+
+
+def test_side_by_side_panels_have_titles():
+    """The evaluation's side-by-side GIF: each panel under its title (issue 25)."""
+    from nsb_gym.training.evaluate import _titled
+
+    frame = np.full((50, 80, 3), 250, np.uint8)
+    out = _titled(frame, "NSB expert")
+    assert out.shape == (72, 80, 3)
+    np.testing.assert_array_equal(out[22:], frame)
+    assert (out[:22] < 100).any()  # the title's dark pixels

@@ -271,6 +271,8 @@ def markdown_table(summary, title="", primary=None) -> str:
             cells.append(_fmt(d["time_to_success_vs_nsb_mean"], d["time_to_success_vs_nsb_ci95"]))
         cells.append(f"{d['success_rate']:.0%}")
         lines.append("| " + " | ".join(cells) + " |")
+    lines += ["", "a ± b: the mean over the episodes and the half-width of its 95 % confidence "
+              "interval (Student's t); Δ vs nsb: paired differences on the same seeds."]
     return "\n".join(lines) + "\n"
 
 
@@ -411,11 +413,27 @@ def _figure(path, episodes, summary, title="", primary=None):
     plt.close(fig)
 
 
-def _video(path, left, right, fps=5):
+def _titled(frame, title):
+    """``frame`` (H, W, 3) with a 22-pixel title bar above it."""
+    from PIL import Image, ImageDraw, ImageFont
+
+    bar = Image.new("RGB", (frame.shape[1], 22), (255, 255, 255))
+    try:
+        font = ImageFont.load_default(size=15)
+    except TypeError:  # Pillow < 10.1: the bitmap font
+        font = ImageFont.load_default()
+    ImageDraw.Draw(bar).text((6, 3), title, fill=(20, 20, 20), font=font)
+    return np.concatenate([np.asarray(bar), frame], axis=0)
+
+
+def _video(path, left, right, fps=5, titles=("NSB", "learned")):
+    """The side-by-side GIF: ``left`` and ``right`` films, each under its title."""
     import imageio.v2 as imageio
 
     k = min(len(left.frames), len(right.frames))
-    frames = [np.concatenate([a, np.full((a.shape[0], 6, 3), 255, np.uint8), b], axis=1)
+    frames = [np.concatenate([_titled(a, titles[0]),
+                              np.full((a.shape[0] + 22, 6, 3), 255, np.uint8),
+                              _titled(b, titles[1])], axis=1)
               for a, b in zip(left.frames[:k], right.frames[:k])]
     imageio.mimsave(path, frames, duration=1.0 / fps, loop=0)
 
@@ -561,7 +579,8 @@ def evaluate(env_id=None, models=(), episodes=5, out="eval_out", seed=100_000, m
     except ImportError:
         pass
     if video and "nsb" in film and labels and labels[0] in film:
-        _video(os.path.join(out, "side_by_side.gif"), film["nsb"], film[labels[0]])
+        _video(os.path.join(out, "side_by_side.gif"), film["nsb"], film[labels[0]],
+               titles=("NSB expert", labels[0]))
         files.append("side_by_side.gif")
     return {"out": out, "files": files, "table": table, "summary": summary}
 

@@ -249,6 +249,22 @@ class Renderer:
             s.blit(r, (6, y))
             y += r.get_height()
 
+    def _scale_bar(self):
+        """A scale bar bottom left: the round length (1, 2 or 5 x 10^k m) nearest a fifth of the
+        arena's width, with its label."""
+        pg, s = self.pg, self.surface
+        width = self.arena[2] - self.arena[0]
+        target = width / 5.0
+        k = np.floor(np.log10(target))
+        length = min((m * 10.0 ** k for m in (1, 2, 5, 10)), key=lambda v: abs(v - target))
+        px = max(1, int(round(length * self.scale)))
+        x0, y0 = 10, self.size[1] - 12
+        pg.draw.line(s, _BARY, (x0, y0), (x0 + px, y0), 2)
+        for x in (x0, x0 + px):
+            pg.draw.line(s, _BARY, (x, y0 - 4), (x, y0 + 4), 2)
+        label = f"{length:g} m"
+        s.blit(self._font.render(label, True, _BARY), (x0 + px + 6, y0 - 7))
+
     def _frame(self, points, point_radius, segments, segment_radius, extras, ball, ball_radius,
                p, th, safe, rr, key=0, time=None, slots=None, errors=None, zone=None, dt=0.1):
         pg, s = self.pg, self.surface
@@ -322,6 +338,7 @@ class Renderer:
             # rounded to 1e-9 first: round-off noise (1e-16) reads 0 in every env and view
             self._text_panel(lines + [f"{k}: {round(v, 9) + 0.0:.3g}"
                                       for k, v in (errors or {}).items()])
+            self._scale_bar()
         if self.human:
             self.screen.blit(s, (0, 0))
             pg.event.pump()
