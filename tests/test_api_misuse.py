@@ -73,11 +73,11 @@ def test_every_robot_starts_inside_the_arena_or_a_clear_error(mission, n):
             with pytest.raises(ValueError, match="n_robots"):
                 make()
             continue
-        env = make()
-        try:
+        try:  # MANET: a team that cannot be drawn apart fails at construction
+            env = make()
             env.reset(seed=0)
         except ValueError as e:
-            assert "enlarge the arena" in str(e)
+            assert "enlarge the arena" in str(e) or "antenna_start" in str(e)
             continue
         cfg = env.unwrapped.config
         x0, y0, x1, y1 = env.unwrapped.scenario.arena()
@@ -163,3 +163,68 @@ def test_a_vessel_gain_that_would_hang_the_integrator_is_an_error():
     env.reset(seed=0)
     with pytest.raises(InvalidInput, match="RK4 substeps"):
         env.step(env.unwrapped.expert_action())
+
+
+@pytest.mark.parametrize("kind", ["gym", "vector", "workers", "parallel"])
+def test_reset_options_are_refused_not_ignored(kind):
+    """Issue 25: ``reset(options=<garbage>)`` was ignored. The envs read no reset option, so a
+    non-dict or an unknown key is a ValueError naming it (``{}`` and None pass); the PettingZoo
+    envs warn for unknown keys instead, since PettingZoo's own API test resets with
+    ``{"options": 1}``; ``reset_mask`` is refused with what to use instead."""
+    import warnings
+
+    from nsb_gym.envs import rigid_formation_v1 as mod
+
+    env = {"gym": lambda: mod.GymEnv(), "vector": lambda: mod.VectorEnv(num_envs=2),
+           "workers": lambda: mod.VectorEnv(num_envs=2, num_workers=2),
+           "parallel": lambda: mod.parallel_env()}[kind]()
+    try:
+        for ok in (None, {}):
+            env.reset(seed=0, options=ok)
+        with pytest.raises(ValueError, match="options: expected None or a dict, got list"):
+            env.reset(options=[1])
+        with pytest.raises(ValueError, match="reset_mask.*reset_done"):
+            env.reset(options={"reset_mask": np.ones(2, bool)})
+        if kind == "parallel":
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                env.reset(options={"n_robots": 9})
+            assert any("unknown reset option(s) ['n_robots']" in str(w.message) for w in caught)
+            assert env.num_agents == 5  # ignored, as the warning says
+        else:
+            with pytest.raises(ValueError, match=r"unknown reset option\(s\) \['n_robots'\]"):
+                env.reset(options={"n_robots": 9})
+    finally:
+        env.close()
+
+
+@pytest.mark.parametrize("field", ["obs_history", "n_neighbours", "n_obstacles"])
+def test_observation_blocks_have_sane_maxima(field):
+    """Issue 25: ``obs_history=10**6`` made a 2,000,026-entry observation."""
+    import gymnasium as gym
+
+    from nsb_gym.envs.core.config import MAX_LISTED, MAX_OBS_HISTORY
+
+    top = MAX_OBS_HISTORY if field == "obs_history" else MAX_LISTED
+    gym.make("nsb_gym/RigidFormation-v1", **{field: top})
+    with pytest.raises(ValueError, match=f"{field}: expected an integer >= 0 and <= {top}"):
+        gym.make("nsb_gym/RigidFormation-v1", **{field: 10 ** 6})
+
+
+def test_manet_radio_and_team_size_errors_name_their_cause():
+    """Issue 25: a short radio_range named d_min; 200 antennas drew for 30 s, then failed (1000:
+    more than 150 s). The team that cannot be drawn apart now fails at construction."""
+    import time
+
+    import gymnasium as gym
+
+    with pytest.raises(ValueError, match=r"radio_range: 5 m gives d_max .* d_min = 6 m"):
+        gym.make("nsb_gym/Manet-v1", radio_range=5.0)
+    for n in (200, 1000):
+        t0 = time.perf_counter()
+        with pytest.raises(ValueError, match=f"n_robots: {n} antennas cannot be drawn 4 m apart"):
+            gym.make("nsb_gym/Manet-v1", n_robots=n)
+        assert time.perf_counter() - t0 < 5.0
+    gym.make("nsb_gym/Manet-v1", n_robots=200, antenna_start=tuple(
+        (4.5 * (i % 10) - 20, 4.5 * (i // 10) - 40) for i in range(200)), start_box=100.0,
+        arena=(-60.0, -80.0, 70.0, 140.0))  # given positions are not drawn: no such check

@@ -46,6 +46,11 @@ CONTACTS = ("soft", "solid")
 #: values of ``expert_saturation`` (see :class:`GroundConfig`)
 EXPERT_SATURATIONS = ("robot", "uniform")
 
+#: most past actions an observation lists (``obs_history``)
+MAX_OBS_HISTORY = 64
+#: most neighbours or obstacles an observation lists (``n_neighbours``, ``n_obstacles``)
+MAX_LISTED = 64
+
 #: realism options switched on by every mission's "hard" variant (thesis 4.4.1 numbers)
 REALISM_HARD = dict(
     drive="unicycle",
@@ -155,9 +160,11 @@ class GroundConfig:
         n_substeps=integer(1), arena=box(), drive=text(),
         position_noise=real(0.0), heading_noise=real(0.0),
         command_period=optional(positive()), packet_loss=real(0.0, 1.0, hi_open=True),
-        command_delay=integer(0), expert_in_obs=boolean(), obs_history=integer(0),
-        n_neighbours=integer(0),
-        n_obstacles=integer(0), contact_penalty=real(0.0), remove_failed=boolean(),
+        command_delay=integer(0), expert_in_obs=boolean(),
+        # the observation's optional blocks: a few dozen entries is what a policy uses; a typo
+        # (10**6) would make a multi-million-entry observation
+        obs_history=integer(0, MAX_OBS_HISTORY), n_neighbours=integer(0, MAX_LISTED),
+        n_obstacles=integer(0, MAX_LISTED), contact_penalty=real(0.0), remove_failed=boolean(),
         agent_reward=boolean(),
         reward_weights=rule("None or a dict task name -> finite weight",
                             lambda v: v is None or (isinstance(v, dict) and all(

@@ -474,8 +474,10 @@ class Antenna(HolonomicDisc):
         self.power, self.r_max, self.d_max = antenna_radio(cfg, self.n)
         self.d_min = np.full(self.n, float(cfg.d_min))
         if (self.d_min >= self.d_max).any():
-            raise ValueError(f"d_min: {cfg.d_min} m must be below every node's d_max "
-                             f"({self.d_max.min():.3g} m at the lowest power)")
+            raise ValueError(
+                f"radio_range: {cfg.radio_range:g} m gives d_max = (1 - comfort_margin) r_max = "
+                f"{self.d_max.min():.3g} m at the lowest power, not above d_min = {cfg.d_min:g} m; "
+                f"widen radio_range (or power), narrow comfort_margin, or lower d_min")
         #: (B, n) slots whose motors failed (:meth:`freeze`): they stay where they are
         self.frozen = np.zeros((self.B, self.n), dtype=bool)
 

@@ -40,6 +40,7 @@ from gymnasium.vector.utils import batch_space
 
 from .sim import Sim
 from .config import config_from_kwargs
+from .fields import check_reset_options
 from .cost import step_costs
 from .observe import build_observations_batch, obs_size, obs_slices
 from .replay import ReplayCopy
@@ -204,6 +205,7 @@ class NSBVectorEnv(ReplayCopy, VectorEnv):
     # ------------------------------------------------------------------ API
     def reset(self, *, seed=None, options=None):
         """Reset every environment; env i seeded with ``seed + i`` (see the module docstring)."""
+        check_reset_options(options)
         seeds = seeds_of(seed, self.num_envs)
         rngs = [seeding.np_random(s)[0] if (s is not None or not self._started) else r
                 for s, r in zip(seeds, self.sim.rngs)]

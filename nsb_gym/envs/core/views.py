@@ -28,6 +28,7 @@ from pettingzoo import ParallelEnv
 
 from .replay import ReplayCopy
 from .spec import CutoffSpec
+from .fields import check_reset_options
 from .vector import RENDER_MODES, as_real_array
 
 __all__ = ["SingleGymEnv", "SingleParallelEnv"]
@@ -70,7 +71,7 @@ class _ViewCore(ReplayCopy):
         vec = self._vec
         vec.sim.rngs = [rng]
         vec._started = True  # reset(seed=None) keeps the generator set above
-        obs, info = vec.reset(options=options)
+        obs, info = vec.reset()  # the view checked its options (none are read)
         self._done = False
         return obs, info
 
@@ -149,6 +150,7 @@ class SingleGymEnv(CutoffSpec, _ViewCore, gym.Env):
 
     def reset(self, *, seed=None, options=None):
         """Start an episode; the initial configuration is drawn from ``seed``."""
+        check_reset_options(options)
         super().reset(seed=seed)
         self._record_reset([self.np_random], options)
         obs, info = self._reset_vec(self.np_random, options)
@@ -248,6 +250,7 @@ class SingleParallelEnv(_ViewCore, ParallelEnv):
 
     def reset(self, seed=None, options=None):
         """Start an episode; the initial configuration is drawn from ``seed``."""
+        check_reset_options(options, strict=False)
         if seed is not None or self._rng is None:
             self._rng, _ = seeding.np_random(seed)
         self._record_reset([self._rng], options)

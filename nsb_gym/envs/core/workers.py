@@ -585,8 +585,10 @@ class WorkerVectorEnv(ReplayCopy, VectorEnv):
 
     def reset(self, *, seed=None, options=None):
         """Reset every environment; env i seeded with ``seed + i`` (as the native env)."""
+        from .fields import check_reset_options
         from .vector import seeds_of
 
+        check_reset_options(options)
         seeds = seeds_of(seed, self.num_envs)
         old = [None] * self.num_envs
         if self._seeded and any(s is None for s in seeds):  # those envs keep their generators

@@ -85,6 +85,8 @@ Version history: v0, initial release.
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass
 
 import numpy as np
@@ -136,6 +138,21 @@ BUILDING_WALLS = (
 )
 #: scenario B: the robot's via-points and goals, in order (the last one is the mission's goal)
 BUILDING_ROUTE = ((25.0, 40.0), (20.0, 70.0), (40.0, 100.0), (80.0, 100.0), (90.0, 65.0))
+
+
+#: most pairs closer than ``safe_distance`` a uniform start draw may have on average: beyond,
+#: the 10,000 draws of :meth:`ManetScenario.initial_state` all fail (P ~ exp(-13.8) = 1e-6 each)
+START_CLOSE_PAIRS_MAX = 13.8
+
+
+def start_close_pairs(m: int, s: float, box: float) -> float:
+    """Mean number of pairs closer than ``s`` among ``m`` antennas uniform in a ``box`` square
+    plus the base and the robot: ``C(m + 2, 2) p`` with ``p = pi r^2 - 8/3 r^3 + r^4 / 2``
+    (``r = s / box``) the probability that two uniform points of the square are closer than
+    ``s``. ``exp(-mean)`` is (a little above) the chance that a draw has no such pair."""
+    r = min(s / box, 1.0)
+    p = math.pi * r ** 2 - 8.0 / 3.0 * r ** 3 + 0.5 * r ** 4
+    return math.comb(int(m) + 2, 2) * p
 
 
 @dataclass(frozen=True)
@@ -218,6 +235,17 @@ class ManetConfig(GroundConfig):
                 and b[1] + half < a[3]):
             raise ValueError(f"start_box: the {self.start_box} m square around the base {b} "
                              f"must lie inside the arena {a}")
+        if self.antenna_start is None:
+            lam = start_close_pairs(self.n_robots, self.safe_distance, self.start_box)
+            if lam > START_CLOSE_PAIRS_MAX:
+                need = self.safe_distance * math.sqrt(
+                    math.pi * math.comb(self.n_robots + 2, 2) / 4.0)
+                raise ValueError(
+                    f"n_robots: {self.n_robots} antennas cannot be drawn {self.safe_distance:g} m "
+                    f"apart in a {self.start_box:g} m start_box (a uniform draw has "
+                    f"{lam:.0f} pairs closer than that on average; the draws would fail); "
+                    f"give the antennas' positions (antenna_start), or a start_box of at least "
+                    f"{need:.0f} m (and an arena around it)")
 
 
 #: scenario B's arena and antenna count; the hard variant's radio and links
@@ -385,8 +413,10 @@ class ManetScenario(Scenario):
                 continue
             return p, np.zeros(m + 1), None
         raise ValueError(f"start_box: no start with a formed chain found in 10000 draws for "
-                         f"{m} antennas {cfg.safe_distance} m apart in a {cfg.start_box} m square; "
-                         f"enlarge the arena and the start_box, or widen the radio range")
+                         f"{m} antennas {cfg.safe_distance} m apart in a {cfg.start_box} m square "
+                         f"(every antenna must join one chain from the base to the robot; random "
+                         f"draws rarely give one beyond about 25 antennas); give the antennas' "
+                         f"positions (antenna_start), or change the start_box or the radio range")
 
     def reset(self, envs):
         """A fresh chain (formed greedily at the first events), the first goal."""
