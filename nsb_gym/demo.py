@@ -280,7 +280,7 @@ def demo(mission: str, variant: str | None = None, out: str = "demo_out", method
          seed: int = 0, fps: int = 10) -> dict:
     """Run the expert on ``mission`` and write ``<out>/<mission>_<variant>_<method>.gif`` and
     ``.png`` (``variant``: the variant run, the mission's first when None)."""
-    import imageio.v2 as imageio
+    from .media import save_gif
 
     os.makedirs(out, exist_ok=True)
     every = 2 if mission != "manet" else 5  # MANET runs 800-2000 steps: a frame every 1.5 s
@@ -288,7 +288,7 @@ def demo(mission: str, variant: str | None = None, out: str = "demo_out", method
     name = f"{mission}_{tr.variant}_{method}"  # the variant's own name, as in the log
     gif = os.path.join(out, name + ".gif")
     png = os.path.join(out, name + ".png")
-    imageio.mimsave(gif, tr.frames, duration=1000.0 * 2 / fps, loop=0)  # ms per frame
+    save_gif(gif, tr.frames, 1000.0 * 2 / fps, desc=f"writing {name}.gif")
     plot_trace(tr, png, title=f"{mission} ({tr.variant}), {method}, seed {seed}")
     final = {k: round(v, 4) for k, v in tr.errors[-1].items()}
     res = {"gif": gif, "figure": png, "final_errors": final, "collisions": tr.info["collisions"],

@@ -169,8 +169,9 @@ def test_a_vessel_gain_that_would_hang_the_integrator_is_an_error():
 def test_reset_options_are_refused_not_ignored(kind):
     """Issue 25: ``reset(options=<garbage>)`` was ignored. The envs read no reset option, so a
     non-dict or an unknown key is a ValueError naming it (``{}`` and None pass); the PettingZoo
-    envs warn for unknown keys instead, since PettingZoo's own API test resets with
-    ``{"options": 1}``; ``reset_mask`` is refused with what to use instead."""
+    envs refuse the keys that name a constructor setting and accept the others, since
+    PettingZoo's own API test resets with ``{"options": 1}``; ``reset_mask`` is refused with
+    what to use instead."""
     import warnings
 
     from nsb_gym.envs import rigid_formation_v1 as mod
@@ -185,15 +186,16 @@ def test_reset_options_are_refused_not_ignored(kind):
             env.reset(options=[1])
         with pytest.raises(ValueError, match="reset_mask.*reset_done"):
             env.reset(options={"reset_mask": np.ones(2, bool)})
-        if kind == "parallel":
+        with pytest.raises(ValueError, match=r"unknown reset option\(s\) \['n_robots'\]"):
+            env.reset(options={"n_robots": 9})
+        if kind == "parallel":  # PettingZoo's API test's probe is accepted, without a warning
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")
-                env.reset(options={"n_robots": 9})
-            assert any("unknown reset option(s) ['n_robots']" in str(w.message) for w in caught)
-            assert env.num_agents == 5  # ignored, as the warning says
+                env.reset(options={"options": 1})
+            assert not caught
         else:
-            with pytest.raises(ValueError, match=r"unknown reset option\(s\) \['n_robots'\]"):
-                env.reset(options={"n_robots": 9})
+            with pytest.raises(ValueError, match=r"unknown reset option\(s\) \['options'\]"):
+                env.reset(options={"options": 1})
     finally:
         env.close()
 

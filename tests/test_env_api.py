@@ -85,14 +85,8 @@ def _gym_id(name):
     return MISSIONS[name]
 
 
-#: PettingZoo's API tests reset with ``options={"options": 1}`` (to check the argument exists);
-#: the PettingZoo envs warn that they ignore it (the Gymnasium envs refuse unknown options)
-PZ_OPTIONS_PROBE = "unknown reset option(s) ['options']"
-
-
 def _unexpected(records):
-    return [str(w.message) for w in records if not INF_BOUNDS.search(str(w.message))
-            and PZ_OPTIONS_PROBE not in str(w.message)]
+    return [str(w.message) for w in records if not INF_BOUNDS.search(str(w.message))]
 
 
 def _same(a, b) -> bool:

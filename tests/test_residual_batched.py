@@ -634,3 +634,33 @@ def test_pinned_robots_take_no_correction_and_the_rest_stays_in_the_null_space()
         J = augmented_jacobian(p[b][a], [task]).toarray()
         assert np.abs(J @ d[b][a].reshape(-1)).max() < TOL
     assert np.abs(d).max() > 1e-3  # something is left to move
+
+
+@pytest.mark.parametrize("per_env", [False, True])
+def test_batch_projector_with_the_stall_escape_equals_the_single_projector(per_env):
+    """The stall supervisor's TangentEscape sets its speed per env or per vehicle, which the
+    single path cannot take (the residual PPO on a v1 id failed with "speed: expected a scalar
+    or shape (5,), got (2,)" once an escape started): its batched rows (own rows t_i / rho_i,
+    pair rows on the other robot) give the single projector of each env with that env's speeds."""
+    from nsb_gym.controllers import TangentEscape
+
+    rng = np.random.default_rng(3)
+    B, n = 4, 6
+    for trial in range(40):
+        p = rng.uniform(0, 1.0, (B, n, 2))
+        alive = rng.uniform(size=(B, n)) > 0.15
+        pts, segs = rng.uniform(0, 1.0, (2, 2)), rng.uniform(0, 1.0, (1, 2, 2))
+        esc = TangentEscape(pts, segs, escape_range=0.3)
+        speed = np.where(rng.uniform(size=(B, n)) > 0.4, rng.choice([-0.2, 0.3], (B, n)), 0.0)
+        esc.speed = speed if trial % 2 else speed[:, 0]
+        obst = ObstacleAvoidance(pts, segs, safe_distance=0.1, activation_range=0.3)
+        v = rng.normal(size=(B, n, 2))
+        out = batch_null_projector(p, alive, [obst, esc, Barycenter()], per_env=per_env).project(v)
+        for b in range(B):
+            a = alive[b]
+            if not a.any():
+                continue
+            single = TangentEscape(pts, segs, escape_range=0.3)
+            single.speed = (speed[b] if trial % 2 else np.full(n, speed[b, 0]))[a]
+            ref, _ = _single(p[b][a], [obst, single, Barycenter()], v[b, a])
+            np.testing.assert_allclose(out[b, a], ref, rtol=0, atol=TOL, err_msg=f"env {b}")

@@ -114,3 +114,19 @@ def test_the_trainers_take_every_revision(tmp_path):
 def test_every_ground_mission_has_an_issue24_revision():
     ground = [m for m in MISSIONS if m != "vessel_fleet"]
     assert sorted(GYM_IDS[_v0(g)] for g in ISSUE24) == sorted(ground)
+
+
+def test_the_zero_residual_runs_through_the_stall_escape_and_equals_the_expert():
+    """Issue 25: the trainer's NSB reference on RigidFormation-v1 (seeds 10000-10001, whole
+    episodes) failed once the stall supervisor's escape started ("speed: expected a scalar or
+    shape (5,), got (2,)": the residual projector took the escape task env by env). The zero
+    residual is the expert: same returns."""
+    pytest.importorskip("stable_baselines3")
+    from nsb_gym.training.callbacks import episode_returns
+
+    spec = {"env": "nsb_gym/RigidFormation-v1", "env_kwargs": {}, "residual": {},
+            "multiagent": False}
+    seeds = [10000, 10001]
+    zero, _ = episode_returns("zero_residual", spec, seeds)
+    expert, _ = episode_returns("nsb", spec, seeds)
+    np.testing.assert_allclose(zero, expert, rtol=1e-6)

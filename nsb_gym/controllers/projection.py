@@ -33,7 +33,8 @@ from scipy.sparse.csgraph import connected_components
 from ._validate import as_alive, as_batch_positions, as_positions, as_velocities
 from .errors import InvalidInput
 from .manet import ChainConnection
-from .obstacle import KIND_ROBOT, ObstacleAvoidance
+from .escape import TangentEscape
+from .obstacle import KIND_ROBOT, ObstacleAvoidance, _ObstacleBatch
 from .tasks import (AxisVariance, Barycenter, Circle, MoveToGoal, Perimeter, RigidFormation, Sides,
                     Variance)
 
@@ -351,13 +352,19 @@ class BatchPart:
         basis: None, "translations" or "none" (a null space of {0}).
         translations: whether the global rows are the barycenter's (the mean translations).
         single: for a task of unknown rows, its single part per env (list of B), else None.
+        pair_family: pair rows of one family on the same two robots are one row (the obstacle
+            rows of i about j and of j about i, at any level: family 0); rows of different
+            families on them are different rows (the escape's tangent rows: family 1).
     """
 
-    __slots__ = ("task", "active", "basis", "translations", "single", "_make", "_rows")
+    __slots__ = ("task", "active", "basis", "translations", "single", "pair_family", "_make",
+                 "_rows")
 
-    def __init__(self, task, active, make=None, basis=None, translations=False, single=None):
+    def __init__(self, task, active, make=None, basis=None, translations=False, single=None,
+                 pair_family=0):
         self.task, self.active = task, active
         self.basis, self.translations, self.single = basis, translations, single
+        self.pair_family = int(pair_family)
         self._make, self._rows = make, None
 
     def _get(self, key):
@@ -479,6 +486,28 @@ def _obstacle_part(task, p, alive, state):
     return BatchPart(task, rows.any(axis=1), make)
 
 
+def _escape_part(task, p, alive, state):
+    """Rows of a :class:`~nsb_gym.controllers.TangentEscape` from its batch state (its speed per
+    env or per vehicle: the single path cannot take a batch's speeds).
+
+    The exact rows of :meth:`ObstacleAvoidance._coo` on the escape's state: J_i = t_i / rho_i
+    (or t_i along a segment) on vehicle i, and -J_i on the other robot when that is its closest
+    obstacle (a "pair" row).
+    """
+    s = state if isinstance(state, _ObstacleBatch) else task._prepare_b(p, alive, {})
+    rows = s.rows & alive
+
+    def make():
+        j = np.where(rows[..., None], s.r, 0.0)
+        robot = rows & (np.asarray(s.closest.kind) == KIND_ROBOT)
+        if not robot.any():
+            return {"local": [j]}
+        return {"local": [np.where(robot[..., None], 0.0, j)],
+                "pair": [(np.where(robot[..., None], j, 0.0), np.where(robot, s.closest.index, 0))]}
+
+    return BatchPart(task, rows.any(axis=1), make, pair_family=1)
+
+
 def _chain_part(task, p, alive, state):
     """Rows of a :class:`~nsb_gym.controllers.manet.ChainConnection` from its batch state.
 
@@ -545,6 +574,8 @@ def batch_task_part(task, p, alive, state=None, count=None) -> BatchPart:
         return _obstacle_part(task, p, alive, state)
     if _unmodified(task, ChainConnection):
         return _chain_part(task, p, alive, state)
+    if _unmodified(task, TangentEscape):
+        return _escape_part(task, p, alive, state)
     if _unmodified(task, Barycenter):
         def make():
             e = np.where(alive, 1.0 / np.maximum(count, 1)[:, None], 0.0)
@@ -723,7 +754,7 @@ class BatchNullProjector:
                 continue
             sel = None if on.all() else on[:, None, None]
             loc += [_masked(r, sel) for r in pt.local]
-            pairs += [(_masked(r, sel), j) for r, j in pt.pair]
+            pairs += [(_masked(r, sel), j, pt.pair_family) for r, j in pt.pair]
             if pt.glob:
                 glob += [_masked(g, sel) for g in pt.glob]
                 glob_of.append((pt, on))
@@ -767,22 +798,25 @@ class BatchNullProjector:
         Robot ``_pi``, partner ``_pj`` (B, c_p), row ``_pr`` (B, c_p, 2), count ``_pn`` (B,).
 
         The row of robot i for obstacle robot j (r at i, -r at j, r = (p_i - p_j) / |p_i - p_j|)
-        and the row of j for i (at any obstacle level) are the same row: one is kept.
+        and the row of j for i (at any obstacle level) are the same row: one is kept, per
+        family (:attr:`BatchPart.pair_family`).
         """
         self._pi = self._pj = self._pr = self._pn = None
         if not pairs:
             return
         n = self.n
-        r = np.concatenate([x for x, _ in pairs], axis=1)  # (B, K n, 2)
-        j = np.concatenate([y for _, y in pairs], axis=1)
+        r = np.concatenate([x for x, _, _ in pairs], axis=1)  # (B, K n, 2)
+        j = np.concatenate([y for _, y, _ in pairs], axis=1)
         i = np.broadcast_to(np.tile(np.arange(n), len(pairs)), j.shape)
+        fam = np.repeat(np.array([f for _, _, f in pairs], dtype=np.int64), n)[None, :]
         valid = (r[..., 0] != 0) | (r[..., 1] != 0)
         if not valid.any():
             return
-        key = np.where(valid, np.minimum(i, j) * n + np.maximum(i, j), n * n)
+        end = (int(fam.max()) + 1) * n * n
+        key = np.where(valid, fam * n * n + np.minimum(i, j) * n + np.maximum(i, j), end)
         order = np.argsort(key, axis=1, kind="stable")
         ks = np.take_along_axis(key, order, axis=1)
-        keep = ks < n * n
+        keep = ks < end
         keep[:, 1:] &= ks[:, 1:] != ks[:, :-1]
         count = keep.sum(axis=1)
         cmax = int(count.max())

@@ -50,8 +50,12 @@ class EpisodeEval(BaseCallback):
     """Every ``eval_freq`` callback calls (vector steps), evaluate the current policy on
     ``n_episodes`` whole episodes of seeds ``seed ..`` (see the module docstring)."""
 
-    def __init__(self, spec, seed, n_episodes, eval_freq, folder, norm=None, verbose=0):
+    def __init__(self, spec, seed, n_episodes, eval_freq, folder, norm=None, verbose=0,
+                 reference=None):
         super().__init__(verbose)
+        #: the zero residual's (= NSB expert's) mean return on the same seeds, printed beside
+        #: each evaluation when ``verbose`` (None: not known)
+        self.reference = reference
         if n_episodes < 1:
             raise ValueError(f"eval episodes: expected >= 1, got {n_episodes}")
         self.spec, self.seeds = spec, list(range(seed, seed + n_episodes))
@@ -74,7 +78,14 @@ class EpisodeEval(BaseCallback):
         self.logger.record("eval/mean_reward", mean)
         self.logger.record("eval/std_reward", float(ret.std()))
         self.logger.record("eval/episodes", len(ret))
-        if mean > self.best:
+        improved = mean > self.best
+        if self.verbose:
+            ref = "" if self.reference is None else f"; NSB expert {self.reference:.2f}"
+            print(f"eval at {self.num_timesteps:,} steps: return {mean:.2f} +/- "
+                  f"{float(ret.std()):.2f} over {len(ret)} episodes (seeds {self.seeds[0]}.."
+                  f"{self.seeds[-1]}; best {max(mean, self.best):.2f}{ref})"
+                  + (", saved best_model.zip" if improved else ""), flush=True)
+        if improved:
             self.best = mean
             self.model.save(os.path.join(self.folder, "best_model.zip"))
             if self.norm is not None:

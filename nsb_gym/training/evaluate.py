@@ -118,9 +118,11 @@ class _ModelPolicy:
         return a
 
 
-def run_episode(method, spec, seed, policy=None, render=False, record_every=2, max_frames=400):
+def run_episode(method, spec, seed, policy=None, render=False, record_every=2, max_frames=400,
+                progress=None):
     """Run one episode of ``method`` (an expert name, ``zero_residual`` or a model's label with
-    ``policy``) on the env described by ``spec``; returns an :class:`Episode`."""
+    ``policy``) on the env described by ``spec``; returns an :class:`Episode`. ``progress``: a
+    description to show a progress bar over the episode's steps, or None."""
     from .common import make_gym_env, make_parallel_env
 
     ep = Episode(method, seed)
@@ -139,6 +141,11 @@ def run_episode(method, spec, seed, policy=None, render=False, record_every=2, m
             s = dict(policy.spec, env_kwargs=spec["env_kwargs"])
         env = make_gym_env(s, render_mode=mode)
         obs, info = env.reset(seed=seed)
+    bar = None
+    if progress:
+        from ..media import progress_bar
+
+        bar = progress_bar(env.unwrapped.config.max_steps, str(progress), leave=False)
     step = 0
     while True:
         if render and step % record_every == 0 and len(ep.frames) < max_frames:
@@ -165,8 +172,12 @@ def run_episode(method, spec, seed, policy=None, render=False, record_every=2, m
         ep.min_sep.append(float(info["min_separation"]))
         ep.collisions = int(info["collisions"])
         step += 1
+        if bar is not None:
+            bar.update(1)
         if done:
             break
+    if bar is not None:
+        bar.close()
     env.close()
     return ep
 
@@ -426,16 +437,18 @@ def _titled(frame, title):
     return np.concatenate([np.asarray(bar), frame], axis=0)
 
 
-def _video(path, left, right, fps=5, titles=("NSB", "learned")):
-    """The side-by-side GIF: ``left`` and ``right`` films, each under its title."""
-    import imageio.v2 as imageio
+def _video(path, left, right, fps=5, titles=("NSB", "learned"), progress=False):
+    """The side-by-side GIF: ``left`` and ``right`` films, each under its title, ``fps`` frames
+    per second of the GIF."""
+    from ..media import save_gif
 
     k = min(len(left.frames), len(right.frames))
     frames = [np.concatenate([_titled(a, titles[0]),
                               np.full((a.shape[0] + 22, 6, 3), 255, np.uint8),
                               _titled(b, titles[1])], axis=1)
               for a, b in zip(left.frames[:k], right.frames[:k])]
-    imageio.mimsave(path, frames, duration=1.0 / fps, loop=0)
+    save_gif(path, frames, 1000.0 / fps,
+             desc=f"writing {os.path.basename(path)}" if progress else None)
 
 
 # ---------------------------------------------------------------------- driver
@@ -557,7 +570,8 @@ def evaluate(env_id=None, models=(), episodes=5, out="eval_out", seed=100_000, m
         eps += got
         rows += [e.metrics(final_window, hold) for e in got]
         if video and (label == "nsb" or (pol is not None and labels and label == labels[0])):
-            film[label] = run_episode(method, sp, seeds[0], policy=pol, render=True)
+            film[label] = run_episode(method, sp, seeds[0], policy=pol, render=True,
+                                      progress=f"filming {label}" if progress else None)
         if bar is not None:
             bar.update(1)
     if bar is not None:
@@ -580,7 +594,7 @@ def evaluate(env_id=None, models=(), episodes=5, out="eval_out", seed=100_000, m
         pass
     if video and "nsb" in film and labels and labels[0] in film:
         _video(os.path.join(out, "side_by_side.gif"), film["nsb"], film[labels[0]],
-               titles=("NSB expert", labels[0]))
+               titles=("NSB expert", labels[0]), progress=progress)
         files.append("side_by_side.gif")
     return {"out": out, "files": files, "table": table, "summary": summary}
 

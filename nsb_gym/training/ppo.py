@@ -248,9 +248,11 @@ def train(args) -> dict:
         # the reference (the NSB expert for residual runs)
         from .callbacks import EpisodeEval, episode_returns
 
-        callbacks.append(EpisodeEval(spec, eval_seed, args.eval_episodes,
-                                     max(1, args.eval_freq // n_entries), os.path.join(out, "eval"),
-                                     norm=venv if isinstance(venv, VecNormalize) else None))
+        evaluator = EpisodeEval(spec, eval_seed, args.eval_episodes,
+                                max(1, args.eval_freq // n_entries), os.path.join(out, "eval"),
+                                norm=venv if isinstance(venv, VecNormalize) else None,
+                                verbose=int(bool(args.progress)))
+        callbacks.append(evaluator)
         if spec["residual"] is not None:
             if args.progress:
                 print("reference: the zero residual (= NSB expert) on the evaluation seeds ...",
@@ -259,6 +261,7 @@ def train(args) -> dict:
                                      list(range(eval_seed, eval_seed + args.eval_episodes)),
                                      progress="NSB reference" if args.progress else None)
             mean, std = float(ret.mean()), float(ret.std())
+            evaluator.reference = mean
             reference = {"zero_residual_return_mean": mean, "zero_residual_return_std": std,
                          "episodes": int(ret.size)}
             if args.progress:

@@ -181,26 +181,26 @@ def validate_fields(cfg) -> None:
             raise ValueError(f"{f.name}: expected {wrong}, got {v!r}")
 
 
-def check_reset_options(options, strict: bool = True) -> None:
-    """Refuse what no nsb_gym env reads in ``reset(options=...)``: the envs take no reset
-    options (a mission's settings are constructor kwargs), so anything but ``None`` or ``{}``
-    is a ValueError naming it; ``strict=False`` (the PettingZoo envs, whose own API test resets
-    with ``{"options": 1}``) warns instead for unknown keys of a dict."""
+def check_reset_options(options, strict: bool = True, settings=()) -> None:
+    """Refuse what no nsb_gym env reads in ``reset(options=...)``.
+
+    The envs take no reset options (a mission's settings are constructor kwargs): a non-dict,
+    ``reset_mask`` and, with ``strict``, any key are a ValueError naming it (None and ``{}``
+    pass). ``strict=False`` (the PettingZoo envs: PettingZoo's own API test resets with
+    ``{"options": 1}`` and expects it accepted) refuses only the keys that name a constructor
+    setting (``settings``, e.g. ``n_robots``), the likely mistake, and ignores the others.
+    """
     if options is None:
         return
     if not isinstance(options, dict):
         raise ValueError(f"options: expected None or a dict, got {type(options).__name__} "
                          f"{options!r}")
     if "reset_mask" in options:
-        raise ValueError("options['reset_mask']: not supported; nsb_gym's batched envs reset ended envs "
-                         "themselves (autoreset), or on reset_done() with "
+        raise ValueError("options['reset_mask']: not supported; nsb_gym's batched envs reset "
+                         "ended envs themselves (autoreset), or on reset_done() with "
                          "AutoresetMode.NEXT_STEP")
-    if options:
-        msg = (f"options: unknown reset option(s) {sorted(map(str, options))}; nsb_gym's envs "
-               f"take none (pass a mission's settings at construction, e.g. "
-               f"gym.make(id, variant=..., n_robots=...))")
-        if strict:
-            raise ValueError(msg)
-        from gymnasium import logger
-
-        logger.warn(msg + "; ignored")
+    bad = sorted(map(str, options)) if strict else sorted(k for k in options if k in settings)
+    if bad:
+        raise ValueError(f"options: unknown reset option(s) {bad}; nsb_gym's envs take none "
+                         f"(a mission's settings are given at construction, e.g. "
+                         f"gym.make(id, variant=..., n_robots=...))")

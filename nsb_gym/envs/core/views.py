@@ -250,7 +250,7 @@ class SingleParallelEnv(_ViewCore, ParallelEnv):
 
     def reset(self, seed=None, options=None):
         """Start an episode; the initial configuration is drawn from ``seed``."""
-        check_reset_options(options, strict=False)
+        check_reset_options(options, strict=False, settings=vars(self.config))
         if seed is not None or self._rng is None:
             self._rng, _ = seeding.np_random(seed)
         self._record_reset([self._rng], options)
