@@ -54,22 +54,27 @@ def module_of(mission, config):
     return load(mission)
 
 
-def rates(mission, variant, config, seeds, seed0=1000, extra=None):
-    """One episode per env of a ``seeds``-env batch: dict of (seeds,) arrays ``success``,
-    ``time`` (s the success held to the end; NaN if it failed), ``contacts`` (count)."""
+def rates(mission, variant, config, seeds, seed0=1000, extra=None, method="nsb", module=None):
+    """One episode per env of a ``seeds``-env batch under the expert ``method`` ("nsb",
+    "layered", "motor_schema"): dict of (seeds,) arrays ``success``, ``time`` (s the success held
+    to the end; NaN if it failed), ``contacts`` (count), and ``errors``, each entry of
+    ``info["task_errors"]`` at the episode's end (name -> (seeds,)). ``module``: the env module
+    (default: :func:`module_of` the configuration's)."""
     kw = dict(CONFIGS[config] or {}, **(extra or {}))
-    env = module_of(mission, config).VectorEnv(num_envs=seeds, variant=variant, **kw)
+    module = module or module_of(mission, config)
+    env = module.VectorEnv(num_envs=seeds, variant=variant, **kw)
     env.reset(seed=seed0)
     B = seeds
     ended = np.zeros(B, bool)
     success = np.zeros(B, bool)
     since = np.full(B, np.nan)
     contacts = np.zeros(B, np.int64)
+    errors: dict = {}
     # the kinds counted: all but the kick's robot-ball contacts
     kinds = [k for k in CONTACT_KINDS if not (mission == "kick_to_goal" and k == "robot_ball")]
     cols = [CONTACT_KINDS.index(k) for k in kinds]
     while not ended.all():
-        _, _, term, trunc, info = env.step(env.expert_action())
+        _, _, term, trunc, info = env.step(env.expert_action(method))
         live = ~ended
         s = np.asarray(info["success"], bool)
         t = np.asarray(info["sim_time"], float)
@@ -79,9 +84,12 @@ def rates(mission, variant, config, seeds, seed0=1000, extra=None):
         contacts[live] = env.sim.world.contacts[live][:, cols].sum(axis=1)
         done = live & (term | trunc)
         success[done] = s[done]
+        for k, e in info["task_errors"].items():  # the final infos are this step's
+            errors.setdefault(k, np.full(B, np.nan))[done] = np.asarray(e, float)[done]
         ended |= done
     env.close()
-    return dict(success=success, time=np.where(success, since, np.nan), contacts=contacts)
+    return dict(success=success, time=np.where(success, since, np.nan), contacts=contacts,
+                errors=errors)
 
 
 def variants(mission):
