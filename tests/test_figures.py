@@ -187,10 +187,12 @@ def test_overlay_is_on_by_default_and_shows_time_and_task_errors():
     diff = (on != off).any(axis=2)
     assert diff.sum() > 200
     ys, xs = np.nonzero(diff)
-    h = on.shape[0]
-    panel, bar = ys < 100, ys > h - 30  # the panel top left, the scale bar bottom left
-    assert (panel | bar).all() and panel.any() and bar.any()
-    assert xs[panel].max() < 240 and xs[bar].max() < 200
+    h, w = on.shape[:2]
+    # the panel top left, the scale bar bottom left, the legend bottom right
+    panel, bar = ys < 100, (ys > h - 30) & (xs < 200)
+    legend = (ys > h // 2) & (xs > w // 2)
+    assert (panel | bar | legend).all() and panel.any() and bar.any() and legend.any()
+    assert xs[panel].max() < 240
     assert Renderer.overlay is True  # the class default is untouched
     env.close()
 
@@ -274,3 +276,34 @@ def test_side_by_side_panels_have_titles():
     assert out.shape == (72, 80, 3)
     np.testing.assert_array_equal(out[22:], frame)
     assert (out[:22] < 100).any()  # the title's dark pixels
+
+
+def test_the_legend_names_what_the_frame_draws():
+    """Issue 25: frames had no legend. With the overlay, a key bottom right lists each kind of
+    thing drawn, under the mission's names; ``Renderer.legend = False`` leaves it out."""
+    pytest.importorskip("pygame")
+    from nsb_gym.envs.core.render import Renderer, set_render_options
+    from nsb_gym.envs.registry import load_latest
+
+    seen = {}
+    for mission in ("rigid_formation", "manet", "vessel_fleet"):
+        env = load_latest(mission).GymEnv(render_mode="rgb_array")
+        env.reset(seed=0)
+        env.step(env.unwrapped.expert_action())
+        r = set_render_options(env)
+        legend = r._legend
+        r._legend = lambda rows, m=mission: (seen.__setitem__(m, [t for *_, t in rows]),
+                                             legend(rows))
+        on = env.render()
+        r.legend = False
+        off = env.render()
+        h, w = on.shape[:2]
+        ys, xs = np.nonzero((on != off).any(axis=2))
+        assert ys.size > 300 and ys.min() > h // 2 and xs.min() > w // 2, mission
+        env.close()
+    assert {"formation slot", "barycenter goal", "robot", "barycenter"} <= set(seen["rigid_formation"])
+    assert {"antenna", "radio link", "virtual chain", "base", "via-point / goal",
+            "robot"} <= set(seen["manet"])
+    assert {"vessel", "current estimate", "planned barycenter path"} <= set(seen["vessel_fleet"])
+    assert "barycenter" not in seen["manet"]  # MANET draws no barycenter
+    assert Renderer.legend is True

@@ -28,6 +28,15 @@ _ROBOT, _LOST, _BALL = (220, 120, 30), (170, 170, 170), (190, 210, 40)
 _TARGET, _BARY, _SLOT = (210, 30, 30), (20, 20, 20), (120, 160, 120)
 _TRAIL, _SAFE_OBST, _PANEL = (240, 185, 135), (230, 150, 150), (255, 255, 255)
 _HALF_TURN = np.linspace(0.0, np.pi, 9)  # the half circles of a segment's safety zone
+#: the legend's label of each kind of drawn thing (a mission's ``draw_extras`` may rename one,
+#: or hide it with "", through its ``"legend"`` entry: {kind: label})
+_LEGEND_NAMES = {
+    "robot": "robot", "safety": "safety circle (d/2)", "trail": "trail", "obstacle": "obstacle",
+    "zone": "obstacle safe distance", "slots": "formation slot", "circle": "circle",
+    "ball": "ball", "circles": "comfort zone", "links": "link", "chain": "chain", "path": "path",
+    "arrow": "current", "target": "target", "marked": "marked robot", "star": "base",
+    "barycenter": "barycenter",
+}
 
 
 def _obstacle_zone(scenario, b, ball):
@@ -91,6 +100,8 @@ class Renderer:
 
     #: default of ``overlay``: the text panel with the time and the task errors
     overlay = True
+    #: with the overlay, a legend bottom right of what the frame draws
+    legend = True
     #: default of ``trail_seconds`` (None: ``trail_periods`` control periods of the env)
     trail_seconds = None
     #: the trails' length in control periods when ``trail_seconds`` is None
@@ -249,6 +260,51 @@ class Renderer:
             s.blit(r, (6, y))
             y += r.get_height()
 
+    def _legend(self, rows):
+        """The key bottom right: one glyph and label per kind of thing the frame drew, on the
+        overlay's translucent panel."""
+        if not rows:
+            return
+        pg, s = self.pg, self.surface
+        font = getattr(self, "_small", None) or pg.font.Font(None, 16)
+        self._small = font
+        labels = [font.render(str(t), True, _BARY) for _, _, t in rows]
+        line = max(14, max(lb.get_height() for lb in labels) + 2)
+        # columns of at most a third of the frame's height (a wide, low arena: several)
+        per = max(3, int(self.size[1] / 3 // line))
+        cols = [list(range(k, min(k + per, len(rows)))) for k in range(0, len(rows), per)]
+        widths = [30 + max(labels[i].get_width() for i in c) for c in cols]
+        w, h = sum(widths), line * len(cols[0]) + 6
+        x0, y0 = self.size[0] - w - 4, self.size[1] - h - 4
+        panel = pg.Surface((w, h))
+        panel.fill(_PANEL)
+        panel.set_alpha(200)
+        s.blit(panel, (x0, y0))
+        at = {i: (x0 + sum(widths[:c]), k) for c, col in enumerate(cols) for k, i in enumerate(col)}
+        for i, ((glyph, colour, _), lb) in enumerate(zip(rows, labels)):
+            cx, cy = at[i][0] + 13, y0 + 3 + at[i][1] * line + line // 2
+            if glyph in ("disc", "robot", "dot"):
+                pg.draw.circle(s, colour, (cx, cy), 3 if glyph == "dot" else 5)
+                if glyph == "robot":
+                    pg.draw.line(s, _BARY, (cx, cy), (cx + 5, cy), 2)
+            elif glyph == "ring":
+                pg.draw.circle(s, colour, (cx, cy), 6, 1)
+            elif glyph in ("line", "arrow", "bar"):
+                pg.draw.line(s, colour, (cx - 8, cy), (cx + 8, cy), 4 if glyph == "bar" else 2)
+                if glyph == "arrow":
+                    pg.draw.circle(s, colour, (cx + 8, cy), 3)
+            elif glyph == "cross":
+                pg.draw.line(s, colour, (cx - 5, cy - 5), (cx + 5, cy + 5), 2)
+                pg.draw.line(s, colour, (cx - 5, cy + 5), (cx + 5, cy - 5), 2)
+            elif glyph == "triangle":
+                pg.draw.polygon(s, colour, [(cx, cy - 6), (cx - 5, cy + 4), (cx + 5, cy + 4)])
+            elif glyph == "hull":
+                pts = [(cx + 8, cy), (cx + 3, cy - 4), (cx - 8, cy - 4), (cx - 8, cy + 4),
+                       (cx + 3, cy + 4)]
+                pg.draw.polygon(s, colour, pts)
+                pg.draw.polygon(s, _BARY, pts, 1)
+            s.blit(lb, (cx + 13, cy - lb.get_height() // 2))
+
     def _scale_bar(self):
         """A scale bar bottom left: the round length (1, 2 or 5 x 10^k m) nearest a fifth of the
         arena's width, with its label."""
@@ -270,33 +326,60 @@ class Renderer:
         pg, s = self.pg, self.surface
         s.fill(_BG)
         pg.draw.rect(s, _WALL, pg.Rect(0, 0, *self.size), 2)
+        names = dict(_LEGEND_NAMES, **extras.get("legend", {}))
+        key_rows: list = []  # the legend: (glyph, colour, label) of what this frame draws
+
+        def shown(glyph, colour, what):
+            if names.get(what):
+                key_rows.append((glyph, colour, names[what]))
+
         for pt in points:
             pg.draw.circle(s, _OBST, self._px(pt), self._r(point_radius))
         for a, b in segments:
             pg.draw.line(s, _OBST, self._px(a), self._px(b), max(2, self._r(2 * segment_radius)))
+        if len(points) or len(segments):
+            shown("disc" if len(points) else "bar", _OBST, "obstacle")
         if zone is not None:
             self._draw_zone(zone)
+            if len(zone[1]) or len(zone[2]):
+                shown("ring", _SAFE_OBST, "zone")
         window = self.trail_periods * dt if self.trail_seconds is None else self.trail_seconds
         if time is not None and window > 0:
             sl = np.arange(len(p)) if slots is None else slots
-            self._draw_trails(self._update_trail(key, float(time), sl, p, window))
+            hist = self._update_trail(key, float(time), sl, p, window)
+            self._draw_trails(hist)
+            if len(hist) > 1:
+                shown("line", _TRAIL, "trail")
         if "slots" in extras:
             for q in extras["slots"]:
                 pg.draw.circle(s, _SLOT, self._px(q), self._r(0.015), 1)
+            shown("ring", _SLOT, "slots")
         if "circle" in extras:
             c, r = extras["circle"]
             pg.draw.circle(s, _SLOT, self._px(c), self._r(r), 1)
+            shown("ring", _SLOT, "circle")
         if ball is not None:
             pg.draw.circle(s, _BALL, self._px(ball), self._r(ball_radius))
+            shown("disc", _BALL, "ball")
         for c, r in extras.get("circles", ()):  # e.g. comfort zones: (centre (2,), radius m)
             pg.draw.circle(s, (200, 215, 235), self._px(c), self._r(r), 1)
+        if len(extras.get("circles", ())):
+            shown("ring", (200, 215, 235), "circles")
         for a, b in extras.get("links", ()):  # e.g. radio links: thin segments
             pg.draw.line(s, (170, 190, 220), self._px(a), self._px(b), 1)
+        if len(extras.get("links", ())):
+            shown("line", (170, 190, 220), "links")
         if "chain" in extras and len(extras["chain"]) > 1:  # e.g. the virtual chain: a polyline
             pg.draw.lines(s, (30, 60, 160), False, [self._px(q) for q in extras["chain"]], 2)
+            shown("line", (30, 60, 160), "chain")
         if "path" in extras and len(extras["path"]) > 1:
             pg.draw.lines(s, _SLOT, False, [self._px(q) for q in extras["path"]], 1)
+            shown("line", _SLOT, "path")
         hull = extras.get("hull")
+        if len(p):
+            shown("hull" if hull is not None else "robot", _ROBOT, "robot")
+            if safe:
+                shown("ring", (235, 200, 170), "safety")
         for q, t in zip(p, th):
             if safe:
                 pg.draw.circle(s, (235, 200, 170), self._px(q), self._r(safe / 2), 1)
@@ -311,6 +394,7 @@ class Renderer:
             a0, a1 = self._px(o), self._px(o + v)
             pg.draw.line(s, _TARGET, a0, a1, 2)
             pg.draw.circle(s, _TARGET, a1, 3)
+            shown("arrow", _TARGET, "arrow")
         overlay = self.overlay and time is not None
         if "text" in extras and not overlay:  # e.g. a time stamp (with the overlay: in its panel)
             if not pg.font.get_init():
@@ -325,13 +409,19 @@ class Renderer:
             tx, ty = self._px(tgt)
             pg.draw.line(s, _TARGET, (tx - 6, ty - 6), (tx + 6, ty + 6), 2)
             pg.draw.line(s, _TARGET, (tx - 6, ty + 6), (tx + 6, ty - 6), 2)
+        if targets:
+            shown("cross", _TARGET, "target")
         for q in extras.get("marked", ()):  # robots drawn apart (e.g. MANET's robot), blue
             pg.draw.circle(s, (30, 60, 200), self._px(q), max(4, self._r(rr)))
+        if len(extras.get("marked", ())):
+            shown("disc", (30, 60, 200), "marked")
         if "star" in extras:  # e.g. a base station: a filled triangle
             sx, sy = self._px(extras["star"])
             pg.draw.polygon(s, _BARY, [(sx, sy - 7), (sx - 6, sy + 5), (sx + 6, sy + 5)])
+            shown("triangle", _BARY, "star")
         if p.shape[0] and extras.get("barycenter", True):
             pg.draw.circle(s, _BARY, self._px(p.mean(0)), 4)
+            shown("dot", _BARY, "barycenter")
         if overlay:  # the time (unless the mission's text has it), its text, the task errors
             text = [str(extras["text"])] if "text" in extras else []
             lines = ([] if text and "t = " in text[0] else [f"t = {time:.1f} s"]) + text
@@ -339,6 +429,8 @@ class Renderer:
             self._text_panel(lines + [f"{k}: {round(v, 9) + 0.0:.3g}"
                                       for k, v in (errors or {}).items()])
             self._scale_bar()
+            if self.legend:
+                self._legend(key_rows)
         if self.human:
             self.screen.blit(s, (0, 0))
             pg.event.pump()

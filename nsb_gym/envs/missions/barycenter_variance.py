@@ -152,4 +152,4 @@ class BarycenterVarianceScenario(Scenario):
             (m.errors["variance"] < self.cfg.success_variance * np.sqrt(2))
 
     def draw_extras(self, b):
-        return {"target": self.sigma_b}
+        return {"target": self.sigma_b, "legend": {"target": "barycenter goal"}}

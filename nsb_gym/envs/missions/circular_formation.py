@@ -275,4 +275,6 @@ class CircularFormationScenario(Scenario):
     def draw_extras(self, b):
         """Target, env ``b``'s current slots and the circle."""
         return {"target": self.sigma_b, "slots": self.sigma_b + self.assignment()[b],
-                "circle": (self.sigma_b, self.cfg.radius)}
+                "circle": (self.sigma_b, self.cfg.radius),
+                "legend": {"target": "barycenter goal", "slots": "slot",
+                           "circle": "formation circle", "ball": "moving obstacle"}}

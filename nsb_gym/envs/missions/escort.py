@@ -329,4 +329,6 @@ class EscortScenario(Scenario):
         if self._ball_seen is None:
             return {}
         c = self._ball_seen[b]
-        return {"target": c, "circle": (c, float(self._radius[self._count_seen[b]]))}
+        return {"target": c, "circle": (c, float(self._radius[self._count_seen[b]])),
+                "legend": {"ball": "escorted target", "target": "its measured position",
+                           "circle": "escort circle"}}

@@ -330,7 +330,9 @@ class KickToGoalScenario(Scenario):
     def draw_extras(self, b):
         """The goal (and its radius) and the rest position; no barycenter."""
         return {"targets": [self.goal, self.rest], "circle": (self.goal, self.cfg.goal_radius),
-                "barycenter": False}
+                "barycenter": False, "legend": {"target": "goal, rest point", "circle": "goal area",
+                                                "circles": "ball safe distance",
+                                                "path": "ball to goal"}}
 
     def draw_state(self, sim, b):
         """The ball's safety circle, the kick point and the supervisor's state."""

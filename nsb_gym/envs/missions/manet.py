@@ -648,7 +648,11 @@ class ManetScenario(Scenario):
 
     def draw_extras(self, b):
         """The route's goals, the base station; no barycenter."""
-        return {"targets": self.route, "star": self.base, "barycenter": False}
+        return {"targets": self.route, "star": self.base, "barycenter": False,
+                "legend": {"robot": "antenna", "target": "via-point / goal",
+                           "circles": "comfort zone (d_max)", "links": "radio link",
+                           "chain": "virtual chain", "marked": "robot",
+                           "path": "robot's antenna"}}
 
     def draw_state(self, sim, b):
         """The comfort zones (d_max rings), the radio links in range, the virtual chain from the

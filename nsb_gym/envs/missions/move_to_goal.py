@@ -277,4 +277,5 @@ class MoveToGoalScenario(Scenario):
         rings = [(self.point, self.cfg.safe_distance)]
         if self.obstacle.activation_range != self.cfg.safe_distance:
             rings.append((self.point, self.obstacle.activation_range))
-        return {"target": self.goal, "circles": rings, "barycenter": False}
+        return {"target": self.goal, "circles": rings, "barycenter": False,
+                "legend": {"target": "goal", "circles": "obstacle safe / activation distance"}}

@@ -245,4 +245,5 @@ class RigidFormationScenario(Scenario):
 
     def draw_extras(self, b):
         """The target and the (not inverted) slots, as the single env draws them."""
-        return {"target": self.sigma_b, "slots": self.sigma_b + self.line}
+        return {"target": self.sigma_b, "slots": self.sigma_b + self.line,
+                "legend": {"target": "barycenter goal"}}

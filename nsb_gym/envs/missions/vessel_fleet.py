@@ -421,7 +421,10 @@ class VesselFleetScenario(Scenario):
         g = np.asarray(cfg.goal, float)
         t = np.linspace(0.0, cfg.trajectory_time, 30)
         path, _ = minimum_jerk(t, cfg.trajectory_time, cfg.start, cfg.goal)
-        return {"target": g, "slots": g + self.v, "path": path, "hull": (40.0, 12.0)}
+        return {"target": g, "slots": g + self.v, "path": path, "hull": (40.0, 12.0),
+                "legend": {"target": "barycenter goal", "slots": "final slot",
+                           "path": "planned barycenter path", "robot": "vessel",
+                           "arrow": "current estimate"}}
 
     def draw_state(self, sim, b):
         """The estimated current as an arrow from the fleet's barycenter (50 m per 1e4 N) and a
