@@ -2,19 +2,34 @@
 
 Layout of one agent's vector (``K = n_neighbours``, ``M = n_obstacles``, ``k`` mission features):
 
-======================  =====  ==========================================================
-entries                 unit   meaning
-======================  =====  ==========================================================
-0-1                     m      own measured position x, y
-2-3                     -      cos, sin of own measured heading
-4-5                     m/s    own velocity
-6                       -      alive flag (1 in the arena, 0 lost: all other entries 0)
-7 .. 7+k                task   the mission's task errors for this agent (see the mission)
-next 3K                 m, -   K nearest robots: relative x, y and a present flag, nearest first
-next 3M                 m, -   M nearest obstacles (points, closest points of segments, ball):
-                               relative x, y of the closest point and a present flag
-last 2 (option)         -      the agent's NSB expert action, in [-1, 1]
-======================  =====  ==========================================================
+======================  =====  ======================================  ========================
+entries                 unit   meaning                                 bounds (:func:`obs_bounds`)
+======================  =====  ======================================  ========================
+0-1                     m      own measured position x, y              arena + 0.19 m (1)
+2-3                     -      cos, sin of own measured heading        [-1, 1]
+4-5                     m/s    own velocity                            infinite (2)
+6                       -      alive flag (1 in the arena, 0 lost:     [0, 1]
+                               all other entries 0)
+7 .. 7+k                task   the mission's task errors for this      the mission's (3)
+                               agent (see the mission)
+next 3K                 m, -   K nearest robots: relative x, y and a   differences of (1);
+                               present flag, nearest first             flag [0, 1]
+next 3M                 m, -   M nearest obstacles (points, closest    obstacles less (1), no
+                               points of segments, ball): relative x,  ball (4); flag [0, 1]
+                               y of the closest point, present flag
+last 2 (option)         -      the agent's NSB expert action           [-1, 1]
+last 2 k (option)       -      the agent's last k actions, newest      [-1, 1] (5)
+                               first (``obs_history``)
+======================  =====  ======================================  ========================
+
+Bounds: every interval contains 0 (a lost robot's entries) and the metre bounds are widened by
+1e-4 relative (at least 1e-4 m) for float32 rounding. (1) The arena widened to the walls' axes
+(:data:`WALL_REACH`), when the walls hold (:func:`walls_hold`) and ``position_noise`` is 0;
+otherwise infinite, as is everything derived from positions. (2) Contact impulses (and solid
+contacts' held loads) carry a body past its drive's speed: no certain bound; the vessels' body
+velocities likewise. (3) :meth:`~nsb_gym.envs.core.scenario.Scenario.feature_bounds`, infinite
+by default. (4) Infinite when the layout has a ball (its speed, hence its position, has no
+certain bound). (5) The actions as sent: in [-1, 1] for actions in the action space.
 """
 
 from __future__ import annotations
@@ -23,8 +38,9 @@ import numpy as np
 
 from ...controllers.obstacle import _DENSE_ROBOTS_MAX
 
-__all__ = ["obs_size", "obs_slices", "build_observations_batch", "nearest_robots",
-           "pair_sq_distances_batch", "kd_neighbours_batch"]
+__all__ = ["obs_size", "obs_slices", "obs_bounds", "position_box", "walls_hold",
+           "build_observations_batch", "nearest_robots", "pair_sq_distances_batch",
+           "kd_neighbours_batch", "WALL_REACH", "WALL_SAFETY"]
 
 
 def obs_size(cfg, n_features: int) -> int:
@@ -79,6 +95,131 @@ def obs_slices(cfg, feature_names, own_names=None) -> dict:
         out[name] = slice(i, i + width)
         i += width
     return out
+
+
+#: m, how far past the arena's edge a robot's centre can be while the walls hold it: the walls'
+#: axes (:func:`~nsb_gym.envs.core.world.wall_segments`, WALL_RADIUS - 0.01 m outside the edge);
+#: a centre that crossed an axis would be pushed out of the arena, not back in
+WALL_REACH = 0.19
+#: the fraction of the overlap that puts a robot's centre on a wall's axis (robot radius +
+#: WALL_REACH) that one physics sub-step's sinking may reach for :func:`walls_hold` to hold
+WALL_SAFETY = 0.5
+
+
+def walls_hold(cfg) -> bool:
+    """Whether the arena's walls certainly hold every robot of config ``cfg`` (its centre stays
+    within :data:`WALL_REACH` of the arena), judged from the largest body speed ``u`` a robot's
+    drive can give (the embodiment's speed limits x (1 + ``gain_spread``) + ``drift_speed``).
+
+    Soft contacts: a robot driven into a wall sinks in by about ``u dt / beta +
+    collision_slop`` (:mod:`nsb_gym.envs.core.world`); solid contacts: by at most one sub-step's
+    travel ``u dt``. Either must stay within :data:`WALL_SAFETY` of the overlap that puts the
+    centre on the wall's axis. False for vessels (force-driven, no certain speed bound): a
+    current of 1 m/s takes soft Kheperas 15 cm past the edge, one of 4 m/s through the walls.
+    """
+    if cfg.drive == "vessel":
+        return False
+    import pymunk
+
+    speed = max(float(cfg.max_speed), float(getattr(cfg, "robot_speed", 0.0))
+                if cfg.drive == "antenna" else 0.0)
+    u = speed * (1.0 + float(cfg.gain_spread)) + float(cfg.drift_speed)
+    dt = float(cfg.dt_physics)
+    if cfg.contacts == "solid":
+        sink = u * dt
+    else:
+        beta = 1.0 - pymunk.Space().collision_bias ** dt
+        sink = u * dt / beta + 5e-4  # the world's collision_slop
+    return sink <= WALL_SAFETY * (float(cfg.robot_radius) + WALL_REACH)
+
+
+def position_box(cfg, scenario):
+    """``(xmin, ymin, xmax, ymax)`` m that every measured robot position of the mission stays in
+    (the scenario's arena widened by :data:`WALL_REACH`), or None when nothing certainly bounds
+    them: ``position_noise`` > 0 (Gaussian, unbounded) or walls that may not hold
+    (:func:`walls_hold`)."""
+    if cfg.position_noise > 0 or not walls_hold(cfg):
+        return None
+    x0, y0, x1, y1 = (float(v) for v in scenario.arena())
+    r = WALL_REACH
+    return (x0 - r, y0 - r, x1 + r, y1 + r)
+
+
+def _obstacle_box(layout):
+    """The box of the layout's static obstacles (points, segment ends), or None (no ball: a
+    ball's speed, hence its position, has no certain bound)."""
+    if layout.ball is not None:
+        return None
+    pts = [np.asarray(layout.points, float).reshape(-1, 2),
+           np.asarray(layout.segments, float).reshape(-1, 2)]
+    q = np.concatenate(pts, axis=0)
+    if q.shape[0] == 0:
+        return (0.0, 0.0, 0.0, 0.0)
+    return (*q.min(axis=0), *q.max(axis=0))
+
+
+def _relative(box_a, box_p):
+    """(low (2,), high (2,)) of ``a - p`` for ``a`` in ``box_a`` and ``p`` in ``box_p``."""
+    return (np.array([box_a[0] - box_p[2], box_a[1] - box_p[3]]),
+            np.array([box_a[2] - box_p[0], box_a[3] - box_p[1]]))
+
+
+def obs_bounds(cfg, scenario):
+    """Per-entry bounds ``(low, high)`` (float32, ``obs_size`` each) of one agent's observation.
+
+    Bounded where the physics gives a certain bound (the module docstring's table): the heading's
+    cos and sin, the alive and present flags and the expert action and action history in [-1, 1];
+    positions in :func:`position_box`, relative positions of neighbours and static obstacles from
+    it; the mission features from :meth:`Scenario.feature_bounds`. Infinite: velocities (contact
+    impulses and, with solid contacts, the drives' held loads carry a body past its drive's speed),
+    everything that rests on positions :func:`position_box` cannot bound, and on a ball.
+    Every interval contains 0 (a lost robot's entries); metre bounds are widened by 1e-4
+    relative (at least 1e-4 m) so that float32 rounding stays inside.
+    """
+    from .embodiment import EMBODIMENTS
+
+    emb = EMBODIMENTS.get(cfg.drive)
+    sl = obs_slices(cfg, scenario.feature_names, getattr(emb, "own_names", None))
+    size = obs_size(cfg, scenario.n_features)
+    lo, hi = np.full(size, -np.inf), np.full(size, np.inf)
+    unit = np.zeros(size, dtype=bool)  # exact bounds (not widened)
+
+    def put(name, a, b, exact=False):
+        if name in sl:
+            s = sl[name]
+            lo[s], hi[s] = a, b
+            unit[s] = exact
+
+    put("heading_cos_sin", -1.0, 1.0, True)
+    put("alive", 0.0, 1.0, True)
+    put("expert_action", -1.0, 1.0, True)
+    put("action_history", -1.0, 1.0, True)
+    box = position_box(cfg, scenario)
+    for name, width in (("neighbours", cfg.n_neighbours), ("obstacles", cfg.n_obstacles)):
+        if width:
+            s = sl[name]
+            idx = np.arange(s.start, s.stop).reshape(width, 3)
+            lo[idx[:, 2]], hi[idx[:, 2]] = 0.0, 1.0
+            unit[idx[:, 2]] = True
+    if box is not None:
+        put("position", np.array(box[:2]), np.array(box[2:]))
+        if cfg.n_neighbours:
+            a, b = _relative(box, box)
+            idx = np.arange(sl["neighbours"].start, sl["neighbours"].stop).reshape(-1, 3)
+            lo[idx[:, :2]], hi[idx[:, :2]] = a, b
+        obox = _obstacle_box(scenario.layout())
+        if cfg.n_obstacles and obox is not None:
+            a, b = _relative(obox, box)
+            idx = np.arange(sl["obstacles"].start, sl["obstacles"].stop).reshape(-1, 3)
+            lo[idx[:, :2]], hi[idx[:, :2]] = a, b
+    flo, fhi = scenario.feature_bounds(box)
+    c = sl["alive"].stop
+    lo[c:c + scenario.n_features], hi[c:c + scenario.n_features] = flo, fhi
+    lo, hi = np.minimum(lo, 0.0), np.maximum(hi, 0.0)
+    pad = np.where(unit, 0.0, 1e-4 * np.maximum(1.0, np.maximum(np.abs(lo), np.abs(hi))))
+    with np.errstate(invalid="ignore"):  # inf - inf never happens: pad is finite
+        lo, hi = lo - pad, hi + pad
+    return lo.astype(np.float32), hi.astype(np.float32)
 
 
 def pair_sq_distances_batch(p: np.ndarray, alive: np.ndarray) -> np.ndarray:

@@ -46,7 +46,7 @@ if TYPE_CHECKING:
     from .config import GroundConfig
     from .supervisor import ObstacleLevels
 
-__all__ = ["Scenario", "Layout", "batch_norm", "batch_norm_sum"]
+__all__ = ["Scenario", "Layout", "batch_norm", "batch_norm_sum", "offset_bounds"]
 
 
 @dataclass(frozen=True)
@@ -108,6 +108,13 @@ def per_snapshot(self, snap, compute, *state):
     if key not in cache:
         cache[key] = compute(snap)
     return cache[key]
+
+
+def offset_bounds(lo, hi, box):
+    """Bounds ``(low (2,), high (2,))`` of ``q - p`` for ``q`` in the box with corners ``lo``,
+    ``hi`` (2,) and ``p`` in ``box`` (xmin, ymin, xmax, ymax) (e.g. a target minus a position)."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    return lo - np.array(box[2:], float), hi - np.array(box[:2], float)
 
 
 def batch_norm(x: np.ndarray) -> np.ndarray:
@@ -295,6 +302,15 @@ class Scenario(ABC):
     def arena(self):
         """Walls (xmin, ymin, xmax, ymax) m; default: the config's ``arena``."""
         return self.cfg.arena
+
+    def feature_bounds(self, box):
+        """Bounds ``(low (k,), high (k,))`` of the ``n_features`` mission features of an agent in
+        the arena (:func:`~nsb_gym.envs.core.observe.obs_bounds` adds 0, a lost robot's value,
+        and the float32 margin), given ``box`` (xmin, ymin, xmax, ymax) m that every measured
+        robot position stays in, or None (positions unbounded). Default: -inf, inf (a mission
+        that cannot bound its features)."""
+        k = self.n_features
+        return np.full(k, -np.inf), np.full(k, np.inf)
 
     def returns(self) -> dict:
         """How many times each agent slot can come back after a loss in one episode, {slot:
