@@ -38,7 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...controllers import AxisVariance, Barycenter
-from ..core.scenario import Layout, Scenario, batch_norm
+from ..core.scenario import Layout, Scenario, batch_norm, offset_bounds
 from ..core.config import GroundConfig
 from ..core.fields import box, pair, point, points, positive, real, timed
 from ..core.geometry import norm, obstacle_violation, sample_positions
@@ -142,6 +142,19 @@ class BarycenterVarianceScenario(Scenario):
         eb, ev = self._e(snap)
         return {"obstacle": self.obstacle_violation(snap), "barycenter": batch_norm(eb),
                 "variance": batch_norm(ev)}
+
+    def feature_bounds(self, box):
+        """sigma_b,d - sigma_b with the barycenter in ``box``; sigma_v,d - sigma_v with each axis'
+        variance in [0, w^2 / 4] (w: the box's width on that axis) and sigma_v,d among the
+        config's levels (``variance``, ``schedule``)."""
+        lo, hi = super().feature_bounds(box)
+        if box is None:
+            return lo, hi
+        lo[:2], hi[:2] = offset_bounds(self.sigma_b, self.sigma_b, box)
+        w = np.array([box[2] - box[0], box[3] - box[1]])
+        levels = np.concatenate([np.asarray(self.cfg.variance, float).ravel(), self._levels])
+        lo[2:4], hi[2:4] = levels.min() - w * w / 4.0, levels.max()
+        return lo, hi
 
     def agent_features(self, snap):
         eb, ev = self._e(snap)

@@ -61,7 +61,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...controllers import Barycenter, RigidFormation
-from ..core.scenario import Layout, Scenario, batch_norm
+from ..core.scenario import Layout, Scenario, batch_norm, offset_bounds
 from ..core.config import GroundConfig
 from ..core.fields import integer, point, positive, real, rule
 from ..core.geometry import line_offsets, norm, obstacle_violation, polygon_offsets
@@ -256,6 +256,19 @@ class CircularFormationScenario(Scenario):
         _, ef = self._e(snap)
         k = np.sqrt(np.maximum(snap.alive.sum(axis=1, keepdims=True), 1))
         return {"formation": k * np.linalg.norm(ef, axis=-1)}
+
+    def feature_bounds(self, box):
+        """sigma_b,d - sigma_b with the barycenter in ``box``; the formation error, a slot of the
+        circle less ``p_i - sigma_b``, each axis within the box's width; swaps in [0, n_swaps]
+        (bounded whatever the positions)."""
+        lo, hi = super().feature_bounds(box)
+        lo[4], hi[4] = 0.0, float(self.cfg.n_swaps)
+        if box is None:
+            return lo, hi
+        lo[:2], hi[:2] = offset_bounds(self.sigma_b, self.sigma_b, box)
+        w = np.array([box[2] - box[0], box[3] - box[1]])
+        lo[2:4], hi[2:4] = self.slots.min(axis=0) - w, self.slots.max(axis=0) + w
+        return lo, hi
 
     def agent_features(self, snap):
         """Barycenter error, own formation error, swaps done."""

@@ -296,6 +296,13 @@ class KickToGoalScenario(Scenario):
                 "ball_goal": np.hypot(*(ball - self.goal).T),
                 "robot_target": np.hypot(*(self._targets(p, ball) - p).T)}
 
+    def feature_bounds(self, box):
+        """The state one-hot in [0, 1]; the ball's offsets stay infinite (nothing certainly
+        bounds the ball's speed, hence its position)."""
+        lo, hi = super().feature_bounds(box)
+        lo[6:10], hi[6:10] = 0.0, 1.0
+        return lo, hi
+
     def agent_features(self, snap):
         """(B, 1, 10): ball - p, kick point - p, goal - ball, the state one-hot."""
         p, ball = snap.positions[:, 0], snap.ball

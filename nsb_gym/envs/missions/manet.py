@@ -100,7 +100,7 @@ from ...controllers.manet import (
     link_limits,
     virtual_chain,
 )
-from ..core.scenario import Scenario, Layout
+from ..core.scenario import Layout, Scenario, offset_bounds
 from ..core.config import GroundConfig
 from ..core.embodiment import antenna_radio
 from ..core.fields import (
@@ -561,6 +561,20 @@ class ManetScenario(Scenario):
         return {"obstacle": self.obstacle_violation(snap),
                 "connection": np.maximum(ex, 0.0),
                 "goal": self._route_left(p[:, m])}
+
+    def feature_bounds(self, box):
+        """An antenna's features: the previous node (an antenna or the base) and the next
+        antenna (or itself) less its position, the robot less it, each within the box (and the
+        base); the flag and the chain position in [0, 1]."""
+        lo, hi = super().feature_bounds(box)
+        lo[6:8], hi[6:8] = 0.0, 1.0
+        if box is None:
+            return lo, hi
+        b = self.base
+        lo[0:2], hi[0:2] = offset_bounds(np.minimum(box[:2], b), np.maximum(box[2:], b), box)
+        lo[2:4], hi[2:4] = offset_bounds(box[:2], box[2:], box)
+        lo[4:6], hi[4:6] = offset_bounds(box[:2], box[2:], box)
+        return lo, hi
 
     def agent_features(self, snap):
         """(B, n + 1, 8), see the module docstring."""

@@ -67,7 +67,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...controllers import MoveToGoal, ObstacleAvoidance, in_advancing_direction, layered
-from ..core.scenario import Scenario, Layout
+from ..core.scenario import Layout, Scenario, offset_bounds
 from ..core.config import GroundConfig
 from ..core.fields import point, positive, real
 
@@ -244,6 +244,15 @@ class MoveToGoalScenario(Scenario):
         d = np.hypot(*(p - self.point).T)
         return {"obstacle": np.maximum(0.0, self.cfg.safe_distance - d),
                 "goal": np.hypot(*(self.goal - p).T)}
+
+    def feature_bounds(self, box):
+        """The goal and the obstacle less a position in ``box``."""
+        lo, hi = super().feature_bounds(box)
+        if box is None:
+            return lo, hi
+        lo[:2], hi[:2] = offset_bounds(self.goal, self.goal, box)
+        lo[2:4], hi[2:4] = offset_bounds(self.point, self.point, box)
+        return lo, hi
 
     def agent_features(self, snap):
         """(B, 1, 4): the goal and the obstacle relative to the robot."""
