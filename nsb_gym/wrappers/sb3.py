@@ -238,13 +238,13 @@ class BatchedVecEnv(VecEnv):
                 raise ValueError(f"venv: the shared-policy form needs the native observation "
                                  f"(n * obs_dim = {self.n * dim}), with the residual wrapper's "
                                  f"expert action if any; got {got} entries per env")
+            # one agent's block of the native space (every agent's bounds are the same)
+            box = native.single_observation_space
+            low, high = box.low[:dim], box.high[:dim]
             if self._expert_cols:
-                obs_space = spaces.Box(np.concatenate([np.full(dim, -np.inf, np.float32),
-                                                       -np.ones(2, np.float32)]),
-                                       np.concatenate([np.full(dim, np.inf, np.float32),
-                                                       np.ones(2, np.float32)]), dtype=np.float32)
-            else:
-                obs_space = spaces.Box(-np.inf, np.inf, (dim,), np.float32)
+                low = np.concatenate([low, -np.ones(2, np.float32)])
+                high = np.concatenate([high, np.ones(2, np.float32)])
+            obs_space = spaces.Box(low, high, dtype=np.float32)
             act_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
             entries = self.B * self.n
         self.render_mode = venv.render_mode

@@ -41,7 +41,7 @@ from gymnasium.vector.utils import batch_space
 from .sim import Sim
 from .config import config_from_kwargs
 from .cost import step_costs
-from .observe import build_observations_batch, obs_size, obs_slices
+from .observe import build_observations_batch, obs_bounds, obs_size, obs_slices
 from .replay import ReplayCopy
 
 if TYPE_CHECKING:
@@ -155,7 +155,10 @@ class NSBVectorEnv(ReplayCopy, VectorEnv):
                              autoreset_mode=autoreset_mode)
         self.action_dim = a = self.sim.embodiment.action_dim
         self.single_action_space = spaces.Box(-1.0, 1.0, (a * n,), np.float32)
-        self.single_observation_space = spaces.Box(-np.inf, np.inf, (self.obs_dim * n,), np.float32)
+        #: per-entry bounds (obs_dim,) of one agent's observation (:func:`obs_bounds`)
+        self.obs_low, self.obs_high = obs_bounds(self.config, self.scenario)
+        self.single_observation_space = spaces.Box(np.tile(self.obs_low, n),
+                                                   np.tile(self.obs_high, n), dtype=np.float32)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self._autoreset = np.zeros(self.num_envs, dtype=bool)

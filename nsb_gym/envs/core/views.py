@@ -144,8 +144,8 @@ class SingleGymEnv(CutoffSpec, _ViewCore, gym.Env):
         self._init_view(render_mode, kwargs)
         self.metadata = dict(type(self).metadata, render_fps=round(1.0 / self.config.dt))
         self.action_space = spaces.Box(-1.0, 1.0, (self.action_dim * self.n_robots,), np.float32)
-        self.observation_space = spaces.Box(-np.inf, np.inf, (self.obs_dim * self.n_robots,),
-                                            np.float32)
+        box = self._vec.single_observation_space
+        self.observation_space = spaces.Box(box.low, box.high, dtype=np.float32)
 
     def reset(self, *, seed=None, options=None):
         """Start an episode; the initial configuration is drawn from ``seed``."""
@@ -206,11 +206,12 @@ class SingleParallelEnv(_ViewCore, ParallelEnv):
         self.slot_of = {a: i for i, names in enumerate(self._names) for a in names}
         self._life = np.zeros(self.n_robots, dtype=np.intp)  # returns so far, per slot
         self._set_agents([])
-        obs_space = spaces.Box(-np.inf, np.inf, (self.obs_dim,), np.float32)
+        obs_space = spaces.Box(self._vec.obs_low, self._vec.obs_high, dtype=np.float32)
         act_space = spaces.Box(-1.0, 1.0, (self.action_dim,), np.float32)
         self._obs_spaces = {a: obs_space for a in self.possible_agents}
         self._act_spaces = {a: act_space for a in self.possible_agents}
-        self.state_space = spaces.Box(-np.inf, np.inf, (self.obs_dim * self.n_robots,), np.float32)
+        box = self._vec.single_observation_space  # every agent's bounds, in slot order
+        self.state_space = spaces.Box(box.low, box.high, dtype=np.float32)
         self._obs = np.zeros((self.n_robots, self.obs_dim), np.float32)
 
     def observation_space(self, agent):

@@ -433,6 +433,7 @@ class WorkerVectorEnv(ReplayCopy, VectorEnv):
             self.config, self.scenario_cls = base.config, base.scenario_cls
             self.n_robots, self.n_slots = base.n_robots, base.n_slots
             self.obs_dim, self.action_dim = base.obs_dim, base.action_dim
+            self.obs_low, self.obs_high = base.obs_low, base.obs_high
             self.autoreset_mode = base.autoreset_mode
             self.metadata = dict(base.metadata)
             self._obs_slices = base.obs_slices
