@@ -36,7 +36,7 @@ CASES = [
     ("escort", "latest", dict(expert_in_obs=True), 300, True),
     ("escort", "v0", {}, 300, True),
     ("vessel_fleet", "latest", dict(expert_in_obs=True), 60, False),
-    ("vessel_fleet", "v0", dict(action="force", obs_history=1), 60, False),
+    ("vessel_fleet", "v0", dict(action="force", expert_in_obs=True, obs_history=1), 60, False),
     ("manet", "latest", dict(expert_in_obs=True), 120, True),
     ("manet", "v0", dict(obs_history=1), 120, True),
     ("manet", "v0", dict(variant="hard"), 60, False),
