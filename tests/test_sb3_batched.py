@@ -124,3 +124,28 @@ def test_env_method_runs_once_and_images_keep_the_chosen_env():
     vec.venv.expert_action = lambda method="nsb", _f=vec.venv.expert_action: calls.append(1) or _f()
     out = vec.env_method("expert_action")
     assert len(out) == vec.num_envs and len(calls) == 1
+
+
+def test_torch_on_several_threads_is_warned_once():
+    """Issue 25: PPO.learn(3072) on SharedPolicyVecEnv took 40 s with torch's default threads,
+    1.9 s with one. The adapters warn once per process when torch has more than one thread."""
+    import warnings
+
+    torch = pytest.importorskip("torch")
+    from nsb_gym.envs import rigid_formation_v1
+    from nsb_gym.wrappers import sb3
+
+    before = torch.get_num_threads()
+    try:
+        for threads, expect in ((2, True), (1, False)):
+            torch.set_num_threads(threads)
+            sb3.TORCH_THREADS_CHECKED = False
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                sb3.SharedPolicyVecEnv([rigid_formation_v1.parallel_env]).close()
+                sb3.SharedPolicyVecEnv([rigid_formation_v1.parallel_env]).close()  # once
+            msgs = [str(w.message) for w in caught if "set_num_threads(1)" in str(w.message)]
+            assert len(msgs) == int(expect), (threads, msgs)
+    finally:
+        torch.set_num_threads(before)
+        sb3.TORCH_THREADS_CHECKED = True

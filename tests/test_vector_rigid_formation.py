@@ -146,7 +146,7 @@ def test_per_env_clocks_and_ball_script():
     np.testing.assert_array_equal(on, [[False, True, False], [True, False, False]])
     np.testing.assert_array_equal(v[1, 0], cfg.ball_velocity)
     ex = dyn.draw_extras(1)
-    assert ex.keys() == {"target", "slots"}
+    assert ex.keys() == {"target", "slots", "legend"}
     np.testing.assert_array_equal(ex["target"], (0.75, 0.90))
     slots = ex["slots"]
     assert slots.shape == (6, 2)

@@ -29,7 +29,34 @@ from stable_baselines3.common.vec_env.base_vec_env import (
     VecEnvStepReturn,
 )
 
-__all__ = ["SharedPolicyVecEnv", "BatchedVecEnv"]
+__all__ = ["SharedPolicyVecEnv", "BatchedVecEnv", "check_torch_threads"]
+
+#: whether :func:`check_torch_threads` has run in this process (it warns once); the trainers set
+#: it after choosing the thread count themselves
+TORCH_THREADS_CHECKED = False
+
+
+def check_torch_threads() -> None:
+    """Warn once per process when torch runs on more than one thread.
+
+    With the small MLP policies of these envs on a CPU, torch's threads compete with the
+    simulation's NumPy and Pymunk work: on a 2-core machine ``PPO.learn(3072)`` over a
+    :class:`SharedPolicyVecEnv` took 40 s with torch's default threads against 1.9 s after
+    ``torch.set_num_threads(1)`` (issue 25). ``nsb-gym train`` sets it (``--torch-threads``).
+    """
+    global TORCH_THREADS_CHECKED
+    if TORCH_THREADS_CHECKED:
+        return
+    TORCH_THREADS_CHECKED = True
+    import sys
+    import warnings
+
+    torch = sys.modules.get("torch")
+    if torch is not None and torch.get_num_threads() > 1:
+        warnings.warn(f"torch runs on {torch.get_num_threads()} threads; with these envs' small "
+                      f"policies on a CPU, torch.set_num_threads(1) before training is often "
+                      f"10-20x faster (measured: 40 s against 1.9 s for PPO.learn(3072) on 2 "
+                      f"cores)", RuntimeWarning, stacklevel=3)
 
 
 class SharedPolicyVecEnv(VecEnv):
@@ -41,6 +68,7 @@ class SharedPolicyVecEnv(VecEnv):
     """
 
     def __init__(self, env_fns: Sequence[Callable[[], Any]]):
+        check_torch_threads()
         self.envs = [fn() for fn in env_fns]
         if not self.envs:
             raise ValueError("env_fns: expected at least one env factory")
@@ -203,6 +231,7 @@ class BatchedVecEnv(VecEnv):
         from gymnasium import spaces
         from gymnasium.vector import AutoresetMode
 
+        check_torch_threads()
         if isinstance(venv, str):
             import gymnasium as gym
 
