@@ -55,3 +55,14 @@ def test_mappo_trains_one_iteration(tmp_path):
     assert math.isfinite(value) and value < 0  # the team reward is a cost of task errors
     costs = glob.glob(os.path.join(str(tmp_path), "**", "collection_info_cost.csv"), recursive=True)
     assert costs, "the env's infos (cost) reach BenchMARL's logs"
+
+
+def test_task_of_a_revision():
+    task = NSBTask.RIGID_FORMATION.get_task(config={"env": "nsb_gym/RigidFormation-v1",
+                                                    "duration": 1.0})
+    env = task.get_env_fun(num_envs=2, continuous_actions=True, seed=0, device="cpu")()
+    assert env.venv.config.contacts == "solid" and task.max_steps(env) == 10
+    assert task.config["env"] == "nsb_gym/RigidFormation-v1"  # the task's config is kept
+    bad = NSBTask.ESCORT.get_task(config={"env": "nsb_gym/RigidFormation-v1"})
+    with pytest.raises(ValueError, match="not one of escort"):
+        bad.get_env_fun(num_envs=1, continuous_actions=True, seed=0, device="cpu")

@@ -114,3 +114,20 @@ def test_rollout_through_robot_loss():
     assert (~alive).any() and alive[0].all()
     with pytest.raises(ValueError, match="remove_failed"):
         make_torchrl_env("escort", remove_failed=True)
+
+
+def test_a_revision_id_builds_that_revision():
+    """A Gymnasium id picks the revision (the mission name alone is its v0 env)."""
+    from nsb_gym.envs import escort_v2, rigid_formation_v1
+
+    env = NSBTorchRLEnv("nsb_gym/RigidFormation-v1", num_envs=2, seed=0)
+    assert env.mission == "rigid_formation"
+    for k, v in rigid_formation_v1.V0_KWARGS.items():
+        assert getattr(env.venv.config, k) == v
+    assert NSBTorchRLEnv("rigid_formation", num_envs=1).venv.config.contacts != "solid"
+    pz = make_torchrl_env("nsb_gym/Escort-v2", seed=0)
+    cfg = pz._env.unwrapped.config
+    for k, v in escort_v2.V0_KWARGS.items():
+        assert getattr(cfg, k) == v
+    with pytest.raises(ValueError, match="not an nsb_gym id"):
+        NSBTorchRLEnv("nsb_gym/RigidFormation-v9")

@@ -1,7 +1,9 @@
 """BenchMARL tasks of the nsb_gym missions, on the batched TorchRL env (as BenchMARL runs VMAS).
 
 :class:`NSBTask` enumerates the missions; ``NSBTask.RIGID_FORMATION.get_task(config={...})``
-gives the BenchMARL task, whose ``config`` is the mission config (``variant``, ``duration``, ...).
+gives the BenchMARL task, whose ``config`` is the mission config (``variant``, ``duration``, ...)
+and optionally ``"env"``, the id of a revision of that mission (``"nsb_gym/RigidFormation-v1"``;
+default: its v0 env).
 Each of BenchMARL's ``num_envs`` is one environment of one :class:`~nsb_gym.wrappers.torchrl.NSBTorchRLEnv`
 (B environments per NumPy call), one agent group ``"agents"`` of the mission's robots.
 Continuous actions only (velocities in [-1, 1] per robot). Example::
@@ -47,6 +49,14 @@ class NSBTaskClass(TaskClass):
             raise ValueError("nsb_gym tasks have continuous actions only (velocities per robot); "
                              "use an algorithm with continuous actions")
         config, mission = copy.deepcopy(self.config), self.name.lower()
+        env_id = config.pop("env", None)
+        if env_id is not None:  # a revision of this mission: "nsb_gym/RigidFormation-v1"
+            from ..envs.registry import resolve
+
+            name, _ = resolve(env_id)
+            if name != mission:
+                raise ValueError(f"config['env']: {env_id!r} is a {name} id, not one of {mission}")
+            mission = env_id
         return lambda: NSBTorchRLEnv(mission, num_envs=num_envs, seed=seed, device=device, **config)
 
     def supports_continuous_actions(self) -> bool:

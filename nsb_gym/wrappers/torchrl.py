@@ -83,25 +83,34 @@ class FlatInfoParallel(BaseParallelWrapper):
         return obs, rew, term, trunc, {a: flatten_info(i) for a, i in infos.items()}
 
 
+def _mission_module(mission: str):
+    """``(mission name, module)`` of a mission name (its v0 module) or an nsb_gym Gymnasium id,
+    v0 or a revision (``"nsb_gym/RigidFormation-v1"``: its revision's module)."""
+    from ..envs.registry import load, resolve
+
+    if "/" in mission:
+        return resolve(mission)
+    return mission, load(mission)
+
+
 def make_torchrl_env(mission: str, group: str = "robot", seed: int | None = None, **kwargs):
     """Mission ``mission``'s PettingZoo parallel env in TorchRL's ``PettingZooWrapper``.
 
     Args:
-        mission: a name of :data:`nsb_gym.envs.registry.MISSIONS`.
+        mission: a name of :data:`nsb_gym.envs.registry.MISSIONS` (its v0 env) or an nsb_gym
+            Gymnasium id (``"nsb_gym/Escort-v2"``: that revision).
         group: the name of the one agent group.
         seed: TorchRL's seed of the env.
         **kwargs: the mission config (``variant``, ``duration``, ...).
     """
     from torchrl.envs.libs.pettingzoo import PettingZooWrapper
 
-    from ..envs.registry import load
-
     if kwargs.get("remove_failed"):
         raise ValueError("make_torchrl_env: remove_failed=True is not supported: TorchRL's "
                          "PettingZooWrapper needs every possible agent at reset, and a robot that "
                          "comes back joins as a new agent; use the default (fixed agents, "
                          "info['alive'] false while a robot is lost)")
-    pz = FlatInfoParallel(load(mission).parallel_env(**kwargs))
+    pz = FlatInfoParallel(_mission_module(mission)[1].parallel_env(**kwargs))
     return PettingZooWrapper(pz, group_map={group: list(pz.possible_agents)}, use_mask=True,
                              seed=seed)
 
@@ -122,7 +131,8 @@ class NSBTorchRLEnv(EnvBase):
     """The native batched env of a mission as a TorchRL ``EnvBase`` (see the module docstring).
 
     Args:
-        mission: a name of :data:`nsb_gym.envs.registry.MISSIONS`.
+        mission: a name of :data:`nsb_gym.envs.registry.MISSIONS` (its v0 env) or an nsb_gym
+            Gymnasium id (``"nsb_gym/RigidFormation-v1"``: that revision).
         num_envs: B, the environments stepped per call.
         group: the agent group's name (``"agents"``, as in TorchRL's VMAS wrapper).
         seed: the first env's seed (env i gets ``seed + i``), None for fresh entropy.
@@ -134,10 +144,9 @@ class NSBTorchRLEnv(EnvBase):
 
     def __init__(self, mission: str, num_envs: int = 1, group: str = "agents",
                  seed: int | None = None, device="cpu", **kwargs):
-        from ..envs.registry import load
-
-        self.venv = load(mission).VectorEnv(num_envs=num_envs, **kwargs)
-        self.mission, self.group = mission, group
+        name, module = _mission_module(mission)
+        self.venv = module.VectorEnv(num_envs=num_envs, **kwargs)
+        self.mission, self.group = name, group
         self.n_agents = self.venv.n_robots
         super().__init__(batch_size=torch.Size([num_envs]), device=device)
         self._seed0 = seed
