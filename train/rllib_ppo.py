@@ -5,7 +5,8 @@
         [--iterations N] [--num-env-runners K] [--address auto|HOST:PORT] [--seed S] [--out DIR]
 
 Needs the ``rllib`` extra (``pip install torch==2.13.0 && pip install -e .[rllib]``). Every robot
-is an agent of the mission's PettingZoo parallel env (``nsb_gym.envs.<mission>_v0.parallel_env``),
+is an agent of the mission's PettingZoo parallel env (``nsb_gym.envs.<mission>_v0.parallel_env``,
+or a revision's with an id: ``--mission nsb_gym/RigidFormation-v1``),
 wrapped in RLlib's ``ParallelPettingZooEnv``; every agent id maps to the one RLModule ``shared``,
 so robots that are lost and come back as new agents (escort with ``remove_failed``: ``robot_0``
 then ``robot_0_r1``) need nothing special. PPO learns from scratch (no NSB residual).
@@ -49,8 +50,8 @@ def build_parser(prog="rllib_ppo.py") -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     ap.add_argument("--mission", "--env", dest="mission", default="rigid_formation",
-                    help="mission name (nsb_gym.MISSIONS) or its Gymnasium id, "
-                         "e.g. escort or nsb_gym/Escort-v0")
+                    help="mission name (nsb_gym.MISSIONS: its v0 env) or a Gymnasium id of it, "
+                         "v0 or a revision, e.g. escort or nsb_gym/Escort-v2")
     ap.add_argument("--variant", default=None, help="mission variant (default: the mission's)")
     ap.add_argument("--env-kwargs", default="{}",
                     help='JSON dict of extra mission kwargs, e.g. \'{"duration": 20}\'')
@@ -94,14 +95,21 @@ def build_parser(prog="rllib_ppo.py") -> argparse.ArgumentParser:
 
 
 def _mission_name(name: str) -> str:
-    from nsb_gym.envs.registry import GYM_IDS, MISSIONS
+    """The mission name of a name or an nsb_gym id (v0 or a revision)."""
+    return _mission_module(name)[0]
+
+
+def _mission_module(name: str):
+    """``(mission name, module)``: a mission name gives its v0 module, an id its revision's
+    (``nsb_gym/RigidFormation-v1`` -> ``rigid_formation_v1``)."""
+    from nsb_gym.envs.registry import GYM_IDS, MISSIONS, REVISIONS, load, resolve
 
     if name in MISSIONS:
-        return name
-    if name in GYM_IDS:
-        return GYM_IDS[name]
+        return name, load(name)
+    if name in GYM_IDS or name in REVISIONS:
+        return resolve(name)
     raise SystemExit(f"unknown mission {name!r}; expected one of {sorted(MISSIONS)} "
-                     f"or {sorted(GYM_IDS)}")
+                     f"or {sorted(GYM_IDS) + sorted(REVISIONS)}")
 
 
 def env_kwargs(args) -> dict:
@@ -115,7 +123,8 @@ def env_kwargs(args) -> dict:
 
 
 def make_env(env_config: dict):
-    """RLlib env creator: ``{"mission": name, **mission kwargs}`` -> a ``MultiAgentEnv``.
+    """RLlib env creator: ``{"mission": name or id, **mission kwargs}`` -> a ``MultiAgentEnv``
+    (a name: the mission's v0 env; an id such as ``nsb_gym/RigidFormation-v1``: that revision).
 
     ``ParallelPettingZooEnv`` takes its agents and spaces from the agents alive at its first
     reset; a mission whose robots come back as new agents (``remove_failed``) lists them in the
@@ -125,10 +134,8 @@ def make_env(env_config: dict):
     import gymnasium as gym
     from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
 
-    from nsb_gym.envs.registry import load
-
     cfg = dict(env_config)
-    par = load(_mission_name(cfg.pop("mission"))).parallel_env(**cfg)
+    par = _mission_module(cfg.pop("mission"))[1].parallel_env(**cfg)
 
     class NSBParallelPettingZooEnv(ParallelPettingZooEnv):
         def __init__(self, env):
@@ -162,7 +169,8 @@ def build_config(args):
     from ray.tune.registry import register_env
 
     register_env("nsb_gym_parallel", make_env)
-    env_config = dict(env_kwargs(args), mission=_mission_name(args.mission))
+    _mission_name(args.mission)  # checked here; an id keeps its revision in the env config
+    env_config = dict(env_kwargs(args), mission=args.mission)
     hiddens = [int(h) for h in args.net_arch.split(",") if h.strip()]
     runners = dict(num_env_runners=args.num_env_runners,
                    num_envs_per_env_runner=args.num_envs_per_env_runner,
