@@ -104,6 +104,8 @@ def run_page(page, tmp_path, timeout=300):
 def test_pages_are_found():
     found = pages()
     assert "README.md" in found and os.path.join("docs", "quickstart.md") in found, found
+    tutorials = [p for p in found if p.startswith(os.path.join("docs", "tutorials", ""))]
+    assert len(tutorials) >= 4, found  # residual PPO, evaluation, TorchRL/BenchMARL, Minari+BC
 
 
 @pytest.mark.parametrize("page", pages())
