@@ -88,8 +88,9 @@ def run_page(page, tmp_path, timeout=300):
     job.write_text(json.dumps([[path, line, code] for line, code in blocks(path)]))
     runner = tmp_path / "_run_blocks.py"
     runner.write_text(RUNNER)
+    pythonpath = [ROOT] + [p for p in [os.environ.get("PYTHONPATH")] if p]
     env = dict(os.environ, SDL_VIDEODRIVER="dummy", OPENBLAS_NUM_THREADS="1", MPLBACKEND="Agg",
-               PYTHONPATH=os.pathsep.join([ROOT] + [p for p in [os.environ.get("PYTHONPATH")] if p]))
+               PYTHONPATH=os.pathsep.join(pythonpath))
     work = tmp_path / "work"
     work.mkdir()
     t0 = time.perf_counter()
@@ -116,7 +117,8 @@ def test_torch_threads_are_set(page):
             if re.search(rf"^\s*(import|from)\s+{re.escape(m)}\b", code, re.M)
             or re.search(rf"^\s*from\s+\S+\s+import\s+.*\b{re.escape(m)}\b", code, re.M)]
     if uses:
-        assert "torch.set_num_threads(1)" in code, f"{page} uses {uses} without torch.set_num_threads(1)"
+        assert "torch.set_num_threads(1)" in code, \
+            f"{page} uses {uses} without torch.set_num_threads(1)"
 
 
 @pytest.mark.parametrize("page", pages())

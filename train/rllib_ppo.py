@@ -100,8 +100,11 @@ def _mission_name(name: str) -> str:
 
 
 def _mission_module(name: str):
-    """``(mission name, module)``: a mission name gives its v0 module, an id its revision's
-    (``nsb_gym/RigidFormation-v1`` -> ``rigid_formation_v1``)."""
+    """``(mission name, module)`` of a mission name or an nsb_gym id.
+
+    A name gives its v0 module, an id its revision's (``nsb_gym/RigidFormation-v1`` ->
+    ``rigid_formation_v1``).
+    """
     from nsb_gym.envs.registry import GYM_IDS, MISSIONS, REVISIONS, load, resolve
 
     if name in MISSIONS:
@@ -123,8 +126,9 @@ def env_kwargs(args) -> dict:
 
 
 def make_env(env_config: dict):
-    """RLlib env creator: ``{"mission": name or id, **mission kwargs}`` -> a ``MultiAgentEnv``
-    (a name: the mission's v0 env; an id such as ``nsb_gym/RigidFormation-v1``: that revision).
+    """RLlib env creator: ``{"mission": name or id, **mission kwargs}`` -> a ``MultiAgentEnv``.
+
+    A name gives the mission's v0 env, an id such as ``nsb_gym/RigidFormation-v1`` that revision.
 
     ``ParallelPettingZooEnv`` takes its agents and spaces from the agents alive at its first
     reset; a mission whose robots come back as new agents (``remove_failed``) lists them in the

@@ -84,8 +84,10 @@ class FlatInfoParallel(BaseParallelWrapper):
 
 
 def _mission_module(mission: str):
-    """``(mission name, module)`` of a mission name (its v0 module) or an nsb_gym Gymnasium id,
-    v0 or a revision (``"nsb_gym/RigidFormation-v1"``: its revision's module)."""
+    """``(mission name, module)`` of a mission name or an nsb_gym Gymnasium id.
+
+    A name gives its v0 module, an id (v0 or a revision, ``"nsb_gym/RigidFormation-v1"``) its own.
+    """
     from ..envs.registry import load, resolve
 
     if "/" in mission:
