@@ -100,7 +100,8 @@ def main(argv=None) -> int:
                        description="Record whole episodes of a scripted expert on a mission's "
                        "centralized Gymnasium env as a Minari dataset (episode i reset with seed "
                        "SEED + i). Needs the 'data' extra.")
-    r.add_argument("mission", choices=sorted(MISSIONS), help="the mission to record")
+    r.add_argument("mission", choices=sorted(MISSIONS),
+                   help="the mission to record (its newest revision, e.g. nsb_gym/Escort-v2)")
     r.add_argument("--episodes", type=int, default=10, help="number of episodes")
     r.add_argument("--variant", default=None,
                    help="mission variant (None: the mission's first)")
@@ -113,7 +114,7 @@ def main(argv=None) -> int:
                    help="datasets directory (None: $MINARI_DATASETS_PATH, else ~/.minari/datasets)")
     r.add_argument("--dataset-id", default=None,
                    help="Minari dataset id '(namespace/)name-vN' "
-                   "(None: nsb_gym/MISSION/VARIANT-METHOD-v0)")
+                   "(None: nsb_gym/MISSION/VARIANT-METHOD-vR, R the revision recorded)")
     args = ap.parse_args(argv)
     if args.cmd is None:  # a bare nsb-gym: the help, not an error
         ap.print_help()

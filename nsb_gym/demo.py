@@ -138,15 +138,26 @@ def plot_trace(tr: Trace, path: str, title: str = ""):
     if tr.extra and "chain" in tr.extra[0]:
         return _plot_manet(tr, path, title, plt)
     fig, ax = plt.subplots(2, 2, figsize=(10, 8))
+    lay = tr.layout or {}
+    for k, (a, b) in enumerate(np.asarray(lay.get("segments", np.zeros((0, 2, 2))), float)):
+        ax[0, 0].plot([a[0], b[0]], [a[1], b[1]], color="tab:blue", lw=3, alpha=0.5,
+                      label="obstacle" if k == 0 else None)
+    for k, q in enumerate(np.asarray(lay.get("points", np.zeros((0, 2))), float)):
+        ax[0, 0].add_patch(plt.Circle(q, float(lay.get("point_radius") or 0.01),
+                                      color="tab:blue", alpha=0.5,
+                                      label="obstacle" if k == 0 and not len(
+                                          lay.get("segments", ())) else None))
     n = max(len(p) for p in tr.positions)
     for i in range(n):
         pts = np.array([p[i] if i < len(p) else [np.nan, np.nan] for p in tr.positions])
         ax[0, 0].plot(pts[:, 0], pts[:, 1], lw=0.8)
-        ax[0, 0].plot(*pts[0], "o", color="0.6")
-        ax[0, 0].plot(*pts[-1], "ko")
+        ax[0, 0].plot(*pts[0], "o", color="0.6", label="start" if i == 0 else None)
+        ax[0, 0].plot(*pts[-1], "ko", ms=5, label="end" if i == 0 else None)
     bary = np.array([p.mean(0) for p in tr.positions])
     ax[0, 0].plot(bary[:, 0], bary[:, 1], "k-", lw=2, label="barycenter")
-    ax[0, 0].set(xlabel="x [m]", ylabel="y [m]", title="a) paths", aspect="equal")
+    ax[0, 0].set(xlabel="x [m]", ylabel="y [m]", title="a) paths (a colour per robot)",
+                 aspect="equal")
+    ax[0, 0].legend(fontsize=7)
     bd = np.array(tr.barycenter_desired)
     for k, c in enumerate("br"):
         ax[0, 1].plot(t, bary[:, k], c, label=f"sigma_b,{'xy'[k]}")
@@ -165,9 +176,10 @@ def plot_trace(tr: Trace, path: str, title: str = ""):
         m = max(len(e["per_robot"]) for e in tr.extra)
         pr = np.array([np.pad(e["per_robot"], (0, m - len(e["per_robot"])), constant_values=np.nan)
                        for e in tr.extra])
-        ax[1, 0].plot(t, pr, lw=0.8)
+        ax[1, 0].plot(t, pr, lw=0.8, label=[f"robot {i}" for i in range(m)])
         ax[1, 0].set(xlabel="t [s]", ylabel="per-robot error norm [m]",
                      title="c) per-robot error norms")
+        ax[1, 0].legend(fontsize=7, ncol=2)
     else:
         ax[1, 0].axis("off")
     _error_lines(ax[1, 1], tr, t)

@@ -175,7 +175,8 @@ def test_bc_example_smoke(tmp_path, capsys):
                    "--duration", "1.5", "--epochs", "2", "--hidden", "16", "--eval-episodes", "2",
                    "--eval-seed", "100"])
     out = capsys.readouterr().out
-    assert "recording nsb_gym/escort/thesis-nsb-v0" in out and "| bc shared (nsb) |" in out
+    # a mission name records its newest revision (Escort-v2), the dataset's version
+    assert "recording nsb_gym/escort/thesis-nsb-v2" in out and "| bc shared (nsb) |" in out
     methods = [d["method"] for d in res["summary"]]
     assert methods == ["nsb", "bc shared (nsb)"]
     assert all(d["episodes"] == 2 and np.isfinite(d["return_mean"]) for d in res["summary"])

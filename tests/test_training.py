@@ -223,3 +223,18 @@ def test_multiagent_evaluation_counts_whole_episodes(tmp_path):
     ret, _ = episode_returns("zero_residual", spec, [10_004, 10_005, 10_006])
     assert ref["zero_residual_return_mean"] == pytest.approx(ret.mean())
     assert (out / "eval" / "best_model.zip").is_file() and (out / "eval" / "vecnormalize.pkl").is_file()
+
+
+def test_save_spec_writes_the_config_that_load_spec_and_evaluate_read(tmp_path):
+    """A model trained outside ``nsb-gym train`` gets its ``config.json`` from ``save_spec``
+    (the residual-PPO tutorial wrote it by hand); an unknown id is refused."""
+    from nsb_gym.training.common import load_spec, save_spec
+
+    spec = save_spec(str(tmp_path / "run"), "nsb_gym/RigidFormation-v1", {"duration": 2.0},
+                     residual={"scale": 0.3}, multiagent=True)
+    (tmp_path / "run" / "model.zip").write_bytes(b"")
+    assert load_spec(str(tmp_path / "run" / "model.zip")) == spec
+    assert spec["env_kwargs"] == {"duration": 2.0} and spec["multiagent"] is True
+    with pytest.raises(ValueError):
+        save_spec(str(tmp_path / "bad"), "nsb_gym/Rigid-v0")
+    assert not (tmp_path / "bad").exists()

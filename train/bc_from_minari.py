@@ -72,10 +72,12 @@ def get_dataset(args):
 
     ds_id = args.dataset_id
     if ds_id is None:
-        from nsb_gym.envs.registry import load as load_mission
+        from nsb_gym.envs.registry import latest_id, load_latest
 
-        cfg = load_mission(args.mission).GymEnv.scenario_cls.config_cls
-        ds_id = default_dataset_id(args.mission, args.variant or cfg.VARIANTS[0], args.method)
+        # the mission's newest revision is what record_dataset records (version: its revision)
+        cfg = load_latest(args.mission).GymEnv.scenario_cls.config_cls
+        ds_id = default_dataset_id(args.mission, args.variant or cfg.VARIANTS[0], args.method,
+                                   int(latest_id(args.mission).rsplit("-v", 1)[1]))
     try:
         return load(ds_id, path=args.path)
     except FileNotFoundError:

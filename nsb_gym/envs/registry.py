@@ -10,7 +10,7 @@ import importlib
 from types import ModuleType
 
 __all__ = ["MISSIONS", "GYM_IDS", "SINGLE_ROBOT", "REVISIONS", "load", "load_latest",
-           "resolve", "register_all"]
+           "latest_id", "resolve", "register_all"]
 
 #: mission name -> Gymnasium id (the module is ``nsb_gym.envs.<name>_v0``)
 MISSIONS = {
@@ -47,14 +47,19 @@ def load(name: str) -> ModuleType:
     return importlib.import_module(f"nsb_gym.envs.{name}_v0")
 
 
+def latest_id(name: str) -> str:
+    """The newest revision's Gymnasium id of mission ``name`` (``nsb_gym/Escort-v2``; the v0 id
+    if it has none): what the README, the demo and ``nsb-gym record MISSION`` use."""
+    load(name)  # the name's check
+    gid = MISSIONS[name].rsplit("-v", 1)[0]
+    return max((i for i in (*REVISIONS, MISSIONS[name]) if i.rsplit("-v", 1)[0] == gid),
+               key=lambda i: int(i.rsplit("-v", 1)[1]))
+
+
 def load_latest(name: str) -> ModuleType:
     """The newest revision's module of mission ``name`` (e.g. ``escort_v2``, ``vessel_fleet_v1``,
     or ``<name>_v0`` if it has none): what the demo runs."""
-    load(name)  # the name's check
-    gid = MISSIONS[name].rsplit("-v", 1)[0]
-    revs = sorted((int(i.rsplit("-v", 1)[1]), m) for i, m in REVISIONS.items()
-                  if i.rsplit("-v", 1)[0] == gid)
-    return importlib.import_module(f"nsb_gym.envs.{revs[-1][1]}") if revs else load(name)
+    return resolve(latest_id(name))[1]
 
 
 def resolve(env_id: str) -> tuple[str, ModuleType]:

@@ -19,7 +19,8 @@ import os
 
 import gymnasium as gym
 
-__all__ = ["make_gym_env", "make_parallel_env", "make_vec_env", "load_spec", "label_of", "VECS"]
+__all__ = ["make_gym_env", "make_parallel_env", "make_vec_env", "save_spec", "load_spec",
+           "label_of", "VECS"]
 
 
 def _check_id(env_id: str):
@@ -98,6 +99,22 @@ def make_vec_env(spec: dict, n_envs: int, seed: int, vec: str = "batched", monit
         venv = SubprocVecEnv(fns) if vec == "subproc" else DummyVecEnv(fns)
     venv.seed(seed)
     return VecMonitor(venv, filename=monitor_path)
+
+
+def save_spec(folder: str, env: str, env_kwargs: dict | None = None,
+              residual: dict | None = None, multiagent: bool = False, **extra) -> dict:
+    """Write the run spec ``config.json`` into ``folder`` (created if needed), so that a model
+    trained outside ``nsb-gym train`` and saved there as ``model.zip`` can be evaluated
+    (:func:`load_spec` reads it back). ``env``: any registered nsb_gym id (checked);
+    ``residual``: None (the policy commands the robots) or the residual wrapper's kwargs;
+    ``extra``: further JSON-able entries (e.g. ``algo="sac"``). Returns the spec."""
+    _check_id(env)
+    spec = dict(env=env, env_kwargs=dict(env_kwargs or {}), residual=residual,
+                multiagent=bool(multiagent), **extra)
+    os.makedirs(folder, exist_ok=True)
+    with open(os.path.join(folder, "config.json"), "w") as f:
+        json.dump(spec, f, indent=2)
+    return spec
 
 
 def load_spec(model_path: str) -> dict:

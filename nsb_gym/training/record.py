@@ -36,16 +36,17 @@ import numpy as np
 
 from .._extras import require
 from ..controllers import METHODS
-from ..envs.registry import GYM_IDS, MISSIONS, REVISIONS
+from ..envs.registry import GYM_IDS, MISSIONS, REVISIONS, latest_id
 
 __all__ = ["record_dataset", "default_dataset_id", "load", "episode_seeds", "datasets_path",
            "resolve_env_id"]
 
 
 def resolve_env_id(env: str) -> str:
-    """A mission name (``rigid_formation``) or an nsb_gym Gymnasium id -> the Gymnasium id."""
+    """A mission name (``escort``: its newest revision's id, ``nsb_gym/Escort-v2``) or an
+    nsb_gym Gymnasium id (kept) -> the Gymnasium id."""
     if env in MISSIONS:
-        return MISSIONS[env]
+        return latest_id(env)
     if env in GYM_IDS or env in REVISIONS:
         return env
     raise ValueError(f"env: unknown mission or id {env!r}; expected a mission "
@@ -132,7 +133,8 @@ def record_dataset(env_id: str, episodes: int, variant: str | None = None, metho
     dataset; returns the :class:`minari.MinariDataset`.
 
     Args:
-        env_id: an nsb_gym Gymnasium id (``nsb_gym/RigidFormation-v0``) or a mission name.
+        env_id: an nsb_gym Gymnasium id (``nsb_gym/RigidFormation-v0``) or a mission name (its
+            newest revision, ``nsb_gym/RigidFormation-v1``).
         episodes: number of episodes (>= 1); episode ``i`` is reset with seed ``seed + i``.
         variant: the mission variant (default: the mission's first).
         method: the expert, one of ``nsb``, ``layered``, ``motor_schema``.
