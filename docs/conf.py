@@ -42,9 +42,10 @@ def _norms(app, what, name, obj, options, lines):
     import re
 
     bar = re.compile(r"(?<![\\|])\|(?=[^\s|])([^|\n]*?[^\s\\|])\|(?!\|)")
-    for k, line in enumerate(lines):
-        parts = re.split(r"(``.*?``|`[^`]*`)", line)
-        lines[k] = "".join(p if p.startswith("`") else bar.sub(r"\\|\1\\|", p) for p in parts)
+    # the whole docstring at once: an inline literal may span two lines (the escort's reward)
+    parts = re.split(r"(``.*?``|`[^`]*`)", "\n".join(lines), flags=re.S)
+    text = "".join(p if p.startswith("`") else bar.sub(r"\\|\1\\|", p) for p in parts)
+    lines[:] = text.split("\n")
 
 
 def setup(app):

@@ -20,7 +20,8 @@ __all__ = ["Trace", "run_expert", "plot_trace", "demo", "fleet_outcome"]
 
 @dataclass
 class Trace:
-    """What a demo run records each control step (positions: list of (n_active, 2) m)."""
+    """What a demo run records each control step (positions: list of (n_slots, 2) m, NaN for a
+    robot out of the arena)."""
 
     times: list = field(default_factory=list)
     positions: list = field(default_factory=list)
@@ -81,7 +82,9 @@ def run_expert(mission: str, variant: str | None = None, method: str = "nsb", se
         info = next(iter(infos.values()))
         snap = env.sim.snap
         tr.times.append(env.sim_time)
-        tr.positions.append(env.positions)
+        # every slot, NaN while a robot is out of the arena (a lost robot's path has a gap, and
+        # slot i stays robot i)
+        tr.positions.append(np.where(env.alive[:, None], env._vec.positions[0], np.nan))
         tr.errors.append(dict(info["task_errors"]))
         sb = getattr(env.scenario, "sigma_b", None)
         if hasattr(env.scenario, "reference"):  # a moving barycenter (the vessel fleet)
@@ -153,7 +156,7 @@ def plot_trace(tr: Trace, path: str, title: str = ""):
         ax[0, 0].plot(pts[:, 0], pts[:, 1], lw=0.8)
         ax[0, 0].plot(*pts[0], "o", color="0.6", label="start" if i == 0 else None)
         ax[0, 0].plot(*pts[-1], "ko", ms=5, label="end" if i == 0 else None)
-    bary = np.array([p.mean(0) for p in tr.positions])
+    bary = np.array([np.nanmean(p, axis=0) for p in tr.positions])
     ax[0, 0].plot(bary[:, 0], bary[:, 1], "k-", lw=2, label="barycenter")
     ax[0, 0].set(xlabel="x [m]", ylabel="y [m]", title="a) paths (a colour per robot)",
                  aspect="equal")
@@ -184,6 +187,14 @@ def plot_trace(tr: Trace, path: str, title: str = ""):
         ax[1, 0].axis("off")
     _error_lines(ax[1, 1], tr, t)
     ax[1, 1].set(xlabel="t [s]", title="d) task errors by priority")
+    # the times a robot left or came back to the arena (the escort's lost robot): the error
+    # spikes that follow are the mission's events, not the controller's
+    count = np.array([np.isfinite(p[:, 0]).sum() for p in tr.positions])
+    for j in np.flatnonzero(np.diff(count)).tolist():
+        lost = count[j + 1] < count[j]
+        for a in (ax[0, 1], ax[1, 0], ax[1, 1]):
+            a.axvline(t[j + 1], color="0.5" if lost else "0.75", ls=":", lw=1,
+                      label=("robot lost" if lost else "robot back") if a is ax[1, 1] else None)
     ax[1, 1].legend(fontsize=7)
     fig.suptitle(title)
     fig.tight_layout()
@@ -303,7 +314,10 @@ def demo(mission: str, variant: str | None = None, out: str = "demo_out", method
     save_gif(gif, tr.frames, 1000.0 * 2 / fps, desc=f"writing {name}.gif")
     plot_trace(tr, png, title=f"{mission} ({tr.variant}), {method}, seed {seed}")
     final = {k: round(v, 4) for k, v in tr.errors[-1].items()}
-    res = {"gif": gif, "figure": png, "final_errors": final, "collisions": tr.info["collisions"],
+    from .envs.registry import latest_id
+
+    res = {"id": latest_id(mission), "variant": tr.variant, "gif": gif, "figure": png,
+           "final_errors": final, "collisions": tr.info["collisions"],
            "success": tr.info["success"]}
     if tr.extra and "current" in tr.extra[0]:
         res["thesis_outcome"] = fleet_outcome(tr)

@@ -230,3 +230,15 @@ def test_manet_radio_and_team_size_errors_name_their_cause():
     gym.make("nsb_gym/Manet-v1", n_robots=200, antenna_start=tuple(
         (4.5 * (i % 10) - 20, 4.5 * (i // 10) - 40) for i in range(200)), start_box=100.0,
         arena=(-60.0, -80.0, 70.0, 140.0))  # given positions are not drawn: no such check
+
+
+def test_a_misspelt_option_or_id_gets_a_suggestion():
+    """Issue 25's newcomer review: a wrong kwarg listed 61 options with no hint."""
+    import gymnasium as gym
+
+    from nsb_gym.envs.registry import resolve
+
+    with pytest.raises(ValueError, match="'n_robot': did you mean 'n_robots'"):
+        gym.make("nsb_gym/Escort-v2", n_robot=5)
+    with pytest.raises(ValueError, match="did you mean 'nsb_gym/RigidFormation-v0'"):
+        resolve("nsb_gym/Rigid-v0")

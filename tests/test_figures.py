@@ -156,6 +156,27 @@ def test_demo_figure_has_units_on_its_axes(tmp_path):
     assert all("[" in t.get_text() for t in errs.get_legend().get_texts())
 
 
+def test_demo_paths_keep_each_robot_in_its_slot_through_a_loss(tmp_path):
+    """Issue 25's newcomer review: the escort's lost robot (13 s to 17 s) made the paths panel
+    draw a straight line across its absence, and the other robots' paths shifted a slot. The
+    trace keeps every slot (NaN while out of the arena); the figure marks the loss and return,
+    and names its obstacles, starts, ends and robots."""
+    from nsb_gym.demo import plot_trace, run_expert
+
+    tr = run_expert("escort", duration=20.0, record_every=0, progress=False)
+    P = np.array(tr.positions)
+    assert P.ndim == 3 and P.shape[1] == 6
+    t = np.asarray(tr.times)
+    out = np.isnan(P[:, 0, 0])
+    assert out.any() and (t[out] > 12.9).all() and (t[out] < 17.1).all()
+    assert np.isfinite(P[:, 1:]).all()
+    fig = plot_trace(tr, str(tmp_path / "e.png"), title="escort")
+    paths = next(a for a in fig.axes if a.get_title().startswith("a)"))
+    assert {"start", "end", "barycenter"} <= {x.get_text() for x in paths.get_legend().get_texts()}
+    errs = next(a for a in fig.axes if a.get_title().startswith("d)"))
+    assert {"robot lost", "robot back"} <= {x.get_text() for x in errs.get_legend().get_texts()}
+
+
 # ---------------------------------------------------------------------------------------------
 # the env frames
 # ---------------------------------------------------------------------------------------------

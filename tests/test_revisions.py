@@ -130,3 +130,13 @@ def test_the_zero_residual_runs_through_the_stall_escape_and_equals_the_expert()
     zero, _ = episode_returns("zero_residual", spec, seeds)
     expert, _ = episode_returns("nsb", spec, seeds)
     np.testing.assert_allclose(zero, expert, rtol=1e-6)
+
+
+def test_the_cli_defaults_are_the_newest_revision_and_one_torch_thread():
+    """Issue 25's newcomer review: `nsb-gym train` without --env trained on RigidFormation-v0,
+    and `nsb-gym evaluate` ran torch on its default threads (18 s against 9 s)."""
+    from nsb_gym.envs.registry import latest_id
+    from nsb_gym.training import evaluate, ppo
+
+    assert ppo.build_parser().parse_args([]).env == latest_id("rigid_formation")
+    assert evaluate.build_parser().parse_args([]).torch_threads == 1

@@ -71,8 +71,12 @@ def resolve(env_id: str) -> tuple[str, ModuleType]:
     if env_id in REVISIONS:
         return GYM_IDS[env_id.rsplit("-v", 1)[0] + "-v0"], importlib.import_module(
             f"nsb_gym.envs.{REVISIONS[env_id]}")
-    raise ValueError(f"env: {env_id!r} is not an nsb_gym id; expected one of "
-                     f"{sorted(GYM_IDS) + sorted(REVISIONS)}")
+    import difflib
+
+    ids = sorted(GYM_IDS) + sorted(REVISIONS)
+    close = difflib.get_close_matches(str(env_id), ids, n=1)
+    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    raise ValueError(f"env: {env_id!r} is not an nsb_gym id{hint}; expected one of {ids}")
 
 
 def register_all() -> None:

@@ -82,7 +82,8 @@ class EpisodeEval(BaseCallback):
         if self.verbose:
             ref = "" if self.reference is None else f"; NSB expert {self.reference:.2f}"
             print(f"eval at {self.num_timesteps:,} steps: return {mean:.2f} +/- "
-                  f"{float(ret.std()):.2f} over {len(ret)} episodes (seeds {self.seeds[0]}.."
+                  f"{float(ret.std()):.2f} over {len(ret)} episode{'s' * (len(ret) != 1)} "
+                  f"(seeds {self.seeds[0]}.."
                   f"{self.seeds[-1]}; best {max(mean, self.best):.2f}{ref})"
                   + (", saved best_model.zip" if improved else ""), flush=True)
         if improved:

@@ -101,6 +101,15 @@ def make_vec_env(spec: dict, n_envs: int, seed: int, vec: str = "batched", monit
     return VecMonitor(venv, filename=monitor_path)
 
 
+def variant_of(spec: dict) -> str:
+    """The variant a run spec's env runs: its ``env_kwargs["variant"]``, else the id's first
+    (default) variant (``thesis`` for the escort, ``open`` for the rigid formation)."""
+    v = (spec.get("env_kwargs") or {}).get("variant")
+    if v:
+        return str(v)
+    return _check_id(spec["env"])[1].GymEnv.scenario_cls.config_cls.VARIANTS[0]
+
+
 def save_spec(folder: str, env: str, env_kwargs: dict | None = None,
               residual: dict | None = None, multiagent: bool = False, **extra) -> dict:
     """Write the run spec ``config.json`` into ``folder`` (created if needed), so that a model

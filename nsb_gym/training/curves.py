@@ -75,7 +75,9 @@ def curve_figure(table, spec, references, ideal=None, evaluations=None):
         ax.axhspan(q25, q75, color=c, alpha=0.08, lw=0)
         ax.axhline(med, color=c, ls=ls, lw=1.4,
                    label=f"{text}: median, IQR band (seeds 0-{len(v) - 1})")
-    variant = spec.get("env_kwargs", {}).get("variant", "default")
+    from .common import variant_of
+
+    variant = variant_of(spec)
     ax.set_title(f"{spec['env']} ({variant}): {spec.get('algo', 'ppo')}, "
                  f"{'shared policy' if spec.get('multiagent') else 'centralized'}", fontsize=9)
     ax.set_xlabel("agent steps (count)" if spec.get("multiagent") else "env steps (count)")

@@ -577,7 +577,9 @@ def evaluate(env_id=None, models=(), episodes=5, out="eval_out", seed=100_000, m
     if bar is not None:
         bar.close()
     summary = aggregate(rows)
-    title = f"{env_id} {json.dumps(env_kwargs)}: {episodes} episodes, seeds {seeds[0]}..{seeds[-1]}"
+    n_ep = len(seeds)
+    title = (f"{env_id} {json.dumps(env_kwargs)}: {n_ep} episode{'s' * (n_ep != 1)}, "
+             f"seed{'s' * (n_ep != 1)} {seed_text(seeds)}")
     if ideal is not None:
         title += f" (ideal: variant {ideal!r})"
     table = markdown_table(summary, title, primary)
@@ -630,6 +632,8 @@ def build_parser(prog="evaluate.py") -> argparse.ArgumentParser:
                     help="write a GIF of the first episode per method")
     ap.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True,
                     help="progress bars")
+    ap.add_argument("--torch-threads", type=int, default=1,
+                    help="torch CPU threads (the models' small MLPs run fastest on one)")
     return ap
 
 
@@ -641,6 +645,16 @@ def main(argv=None, prog="evaluate.py") -> int:
     if args.variant is not None:
         kw = dict(kw or {}, variant=args.variant)
     methods = args.methods.split(",") if args.methods else None
+    if args.model:  # models: torch's threads (one by default, as training)
+        try:
+            import torch
+
+            torch.set_num_threads(max(1, args.torch_threads))
+            from ..wrappers import sb3 as _sb3
+
+            _sb3.TORCH_THREADS_CHECKED = True  # the thread count is this run's choice
+        except ImportError:
+            pass
     try:
         res = evaluate(args.env, args.model, args.episodes, args.out, args.seed, methods, kw,
                        video=args.video, progress=args.progress, seeds=args.seeds,

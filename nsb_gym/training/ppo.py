@@ -52,7 +52,8 @@ def build_parser(prog="ppo_residual.py") -> argparse.ArgumentParser:
                          "command-line options win")
     ap.add_argument("--algo", choices=["ppo", "sac"], default="ppo",
                     help="PPO (on-policy, large batches) or SAC (off-policy)")
-    ap.add_argument("--env", default="nsb_gym/RigidFormation-v0", help="registered nsb_gym id")
+    ap.add_argument("--env", default="nsb_gym/RigidFormation-v1",
+                    help="registered nsb_gym id (the newest revision of mission 2 by default)")
     ap.add_argument("--ideal", default=None,
                     help="ideal variant: its NSB return is drawn on the learning curve")
     ap.add_argument("--variant", default=None, help="mission variant, e.g. hard (default: the mission's)")
@@ -188,7 +189,9 @@ def _default_out(spec, seed):
     from .common import label_of
 
     name = spec["env"].split("/")[-1]
-    variant = spec["env_kwargs"].get("variant", "default")
+    from .common import variant_of
+
+    variant = variant_of(spec)
     return os.path.join("runs", f"{name}-{variant}-{label_of(spec)}-s{seed}")
 
 

@@ -255,9 +255,14 @@ def config_from_kwargs(cls, kwargs: dict, defaults_by_variant: dict | None = Non
     """Build ``cls`` from constructor kwargs: unknown keys raise ``ValueError``; the variant's own
     defaults (``defaults_by_variant[variant]``) apply to keys the caller did not give."""
     names = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(kwargs) - names)
+    unknown = sorted(set(kwargs) - names, key=str)
     if unknown:
-        raise ValueError(f"unknown option(s) {unknown} for {cls.__name__}; valid options: {sorted(names)}")
+        import difflib
+
+        close = {u: difflib.get_close_matches(str(u), sorted(names), n=1) for u in unknown}
+        hint = "; ".join(f"{u!r}: did you mean {m[0]!r}?" for u, m in close.items() if m)
+        raise ValueError(f"unknown option(s) {unknown} for {cls.__name__}"
+                         + (f" ({hint})" if hint else "") + f"; valid options: {sorted(names)}")
     variant = kwargs.get("variant")
     if variant is not None and not isinstance(variant, str):
         raise ValueError(f"variant: expected a variant name (one of {cls.VARIANTS}) or None, "

@@ -28,7 +28,8 @@ Success: |e_b| < 0.03 m and |e_v| < 0.003 m^2 per axis (checked every step; sets
 Start: robots uniform in [0.2, 2.0] x [0.2, 1.2] m, 0.2 m apart, random headings.
 Arguments: every field of :class:`BarycenterVarianceConfig` (``n_robots``, ``variant``, ``duration``,
 gains, targets, ...) and of :class:`~nsb_gym.envs.core.config.GroundConfig`.
-Version history: v0, initial release.
+Version history: v0, initial release; v1 (issue 24), solid contacts, the stall supervisor and
+two braking obstacle levels (each id's kwargs: the mission's docs page, CHANGELOG.md).
 """
 
 from __future__ import annotations

@@ -51,7 +51,8 @@ above the threshold forever pays more than the mission. A PPO residual found exa
 stalling: about -3,430), but PPO still settled on stalling (2.93 of 3 swaps left;
 ``results/circular_drift_swaps_w1/``); ``train/configs/circular_*`` use ``w = 5``.
 Success: the three swaps done and |e_f| < 0.05 m.
-Version history: v0, initial release.
+Version history: v0, initial release; v1 (issue 24), solid contacts, the stall supervisor and
+the walls as obstacles (each id's kwargs: the mission's docs page, CHANGELOG.md).
 """
 
 from __future__ import annotations

@@ -36,7 +36,9 @@ Reward: ``-(|e_b| / 0.1 + 0.5 max_i |e_c,i| / 0.1 + 0.25 |e_p| / 0.4 + 0.25 e_s 
 success test reads (the perimeter task alone fixes only the total length).
 Success: every robot within 0.03 m of the radius and every side within 0.05 m of l.
 ``target_position`` (2,) m is exposed on the unwrapped env.
-Version history: v0, initial release.
+Version history: v0, initial release (the perimeter task); v1 (issue 17), the escape window
+kept by the sides task; v2 (issue 24), v1 with solid contacts and the stall supervisor (each
+id's kwargs: the mission's docs page, CHANGELOG.md).
 """
 
 from __future__ import annotations

@@ -76,7 +76,8 @@ Task errors: ``obstacle`` the intrusion into the ball's safe distance outside ex
 execute kick). Reward: ``-(e_o / 0.02 + e_bg / 0.5 + 0.1 e_rt / 0.5) + goal_bonus`` per goal;
 ``contact_penalty`` defaults to 0 (the kicks are contacts).
 Success: a goal has been scored. The episode truncates after ``duration`` (40 s).
-Version history: v0, initial release.
+Version history: v0, initial release; v1 (issue 24), solid contacts (each id's kwargs: the
+mission's docs page, CHANGELOG.md).
 """
 
 from __future__ import annotations

@@ -80,7 +80,8 @@ remaining route length, m).
 
 Reward: ``-(e_o + e_c + e_g / 100) - 10 (not connected) - contact_penalty * new contacts``.
 Success: the robot has reached its last goal (within ``goal_tolerance``).
-Version history: v0, initial release.
+Version history: v0, initial release; v1 (issue 24), solid contacts and the stall supervisor
+(a 10 s window and escape) (each id's kwargs: the mission's docs page, CHANGELOG.md).
 """
 
 from __future__ import annotations

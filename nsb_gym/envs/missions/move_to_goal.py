@@ -56,7 +56,8 @@ Agent features (entries 7-10): the goal and the obstacle relative to the robot (
 Task errors: ``obstacle`` the intrusion max(0, d - |p - p_o|) m, ``goal`` |p_g - p| m.
 Reward: ``-(e_o / 0.01 + e_g / 0.1) - contact_penalty * new contacts``.
 Success: |p_g - p| < ``goal_tolerance`` (5 mm). The episode truncates after ``duration`` (40 s).
-Version history: v0, initial release.
+Version history: v0, initial release; v1 (issue 24), solid contacts (each id's kwargs: the
+mission's docs page, CHANGELOG.md).
 """
 
 from __future__ import annotations

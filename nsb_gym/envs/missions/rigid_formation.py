@@ -54,7 +54,8 @@ Reward: ``-(|e_b| / 0.1 + 0.5 |e_f| / 0.3) - contact_penalty * new contacts``; w
 ``agent_reward=True`` agent i's own reward (PettingZoo, and ``info["agent_rewards"]``) has
 ``sqrt(n) |e_f,i|`` in place of ``|e_f|``.
 Success: |e_b| < 0.03 m and |e_f| < 0.05 m.
-Version history: v0, initial release.
+Version history: v0, initial release; v1 (issue 24), solid contacts and the stall supervisor
+(each id's kwargs: the mission's docs page, CHANGELOG.md).
 """
 
 from __future__ import annotations

@@ -40,7 +40,9 @@ rule holds, plus the ground missions' entries.
 
 Reward: ``-(|e_o| / 5 + |e_b| / 10 + 0.5 |e_f| / 30) - contact_penalty * new contacts``.
 Success: the trajectory is over, |e_b| < 10 m and |e_f| < 20 m.
-Version history: v0, initial release.
+Version history: v0, initial release (the NSB on the measured vessels); v1 (issue 23), the
+reference fleet tracked by line of sight, the station-keeping hold, 2000 s episodes (each id's
+kwargs: the mission's docs page, CHANGELOG.md).
 """
 
 from __future__ import annotations
