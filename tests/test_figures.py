@@ -202,7 +202,7 @@ def test_overlay_is_on_by_default_and_shows_time_and_task_errors():
     on = env.render()
     assert seen and seen[-1][0] == "t = 0.5 s"
     errs = env.unwrapped.sim.metrics.env(0)["task_errors"]
-    assert seen[-1][1:] == [f"{k}: {round(float(v), 9) + 0.0:.3g}" for k, v in errs.items()]
+    assert seen[-1][1:] == [f"{k}: {round(float(v), 9) + 0.0:.3g} m" for k, v in errs.items()]
     set_render_options(env, overlay=False)
     off = env.render()
     diff = (on != off).any(axis=2)

@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from .._help import HelpFormatter
+from ..envs.core.scenario import TASK_UNITS, task_error_unit  # noqa: F401  (re-exported here)
 
 __all__ = ["build_parser", "evaluate", "main", "run_episode", "mean_ci95", "EXPERTS",
            "evaluation_figure", "figure_title", "seed_text", "task_error_unit"]
@@ -296,12 +297,6 @@ def _write_csv(path, rows):
 
 
 #: units of the task errors that are not in metres (the others are distances, m)
-TASK_UNITS = {"variance": "m^2", "swaps_left": "swaps"}
-
-
-def task_error_unit(name: str) -> str:
-    """The unit of task error ``name`` (m unless :data:`TASK_UNITS` says otherwise)."""
-    return TASK_UNITS.get(name, "m")
 
 
 def seed_text(seeds) -> str:

@@ -426,7 +426,9 @@ class Renderer:
             text = [str(extras["text"])] if "text" in extras else []
             lines = ([] if text and "t = " in text[0] else [f"t = {time:.1f} s"]) + text
             # rounded to 1e-9 first: round-off noise (1e-16) reads 0 in every env and view
-            self._text_panel(lines + [f"{k}: {round(v, 9) + 0.0:.3g}"
+            from .scenario import task_error_unit
+
+            self._text_panel(lines + [f"{k}: {round(v, 9) + 0.0:.3g} {task_error_unit(k)}"
                                       for k, v in (errors or {}).items()])
             self._scale_bar()
             if self.legend:

@@ -46,7 +46,8 @@ if TYPE_CHECKING:
     from .config import GroundConfig
     from .supervisor import ObstacleLevels
 
-__all__ = ["Scenario", "Layout", "batch_norm", "batch_norm_sum", "offset_bounds"]
+__all__ = ["Scenario", "Layout", "batch_norm", "batch_norm_sum", "offset_bounds", "TASK_UNITS",
+           "task_error_unit"]
 
 
 @dataclass(frozen=True)
@@ -77,6 +78,15 @@ class Layout:
     ball_friction: float = 0.3
     ball_damping: float = 0.6
     robot_elasticity: float = 0.0
+
+
+#: units of the task errors (``info["task_errors"]``) that are not in metres
+TASK_UNITS = {"variance": "m^2", "swaps_left": "swaps"}
+
+
+def task_error_unit(name: str) -> str:
+    """The unit of task error ``name`` (m unless :data:`TASK_UNITS` says otherwise)."""
+    return TASK_UNITS.get(name, "m")
 
 
 def merge_reward_weights(self) -> None:
