@@ -22,9 +22,9 @@ TITLES = {
 
 
 def _frame(name, path, steps=120):
-    """A PNG of the newest revision's default variant after ``steps`` expert steps (cached)."""
-    if os.path.exists(path):
-        return
+    """A PNG of the newest revision's default variant after ``steps`` expert steps (drawn at
+    every build, so a changed renderer or mission never leaves a stale picture; the frames are
+    deterministic, the files change only when the picture does)."""
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
     import imageio.v3 as iio
 

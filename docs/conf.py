@@ -15,6 +15,7 @@ import _generate  # noqa: E402
 
 project = "nsb_gym"
 author = "the nsb_gym developers"
+copyright = "2026, the nsb_gym developers (MIT licence)"
 release = version = nsb_gym.__version__
 extensions = ["myst_parser", "sphinx.ext.autodoc", "sphinx.ext.napoleon", "sphinx.ext.viewcode",
               "sphinx.ext.mathjax"]
