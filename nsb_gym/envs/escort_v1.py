@@ -11,9 +11,8 @@ v0 back). Same API as :mod:`nsb_gym.envs.escort_v0`.
 
 from __future__ import annotations
 
-from pettingzoo.utils.conversions import aec_wrapper_fn
-
 from . import escort_v0 as _v0
+from .core.api import revision_api
 
 #: the kwargs in which revision 1 differs from revision 0
 V1_DEFAULTS = {"window_task": "sides"}
@@ -21,34 +20,7 @@ V1_DEFAULTS = {"window_task": "sides"}
 #: every kwarg over the v0 defaults (what the trainers take with ``--env ..-v0``)
 V0_KWARGS = dict(V1_DEFAULTS)
 
+VectorEnv, raw_env, GymEnv, parallel_env, env = revision_api(_v0, V1_DEFAULTS, __name__,
+                                                             "escort_v1")
+
 __all__ = ["raw_env", "GymEnv", "VectorEnv", "parallel_env", "env", "V1_DEFAULTS", "V0_KWARGS"]
-
-
-class raw_env(_v0.raw_env):  # noqa: N801 - PettingZoo's name for the parallel class
-    """The PettingZoo parallel env of Escort-v1."""
-
-    def __init__(self, render_mode=None, **kwargs):
-        super().__init__(render_mode=render_mode, **{**V1_DEFAULTS, **kwargs})
-        self.metadata = dict(self.metadata, name="escort_v1")
-
-
-class GymEnv(_v0.GymEnv):
-    """The centralized Gymnasium env of Escort-v1 (``gym.make("nsb_gym/Escort-v1")``)."""
-
-    def __init__(self, render_mode=None, **kwargs):
-        super().__init__(render_mode=render_mode, **{**V1_DEFAULTS, **kwargs})
-
-
-class VectorEnv(_v0.VectorEnv):
-    """The native batched env of Escort-v1 (``gym.make_vec``)."""
-
-    def __init__(self, num_envs: int = 1, render_mode=None, **kwargs):
-        super().__init__(num_envs=num_envs, render_mode=render_mode, **{**V1_DEFAULTS, **kwargs})
-
-
-def parallel_env(**kwargs):
-    """PettingZoo parallel env of Escort-v1."""
-    return raw_env(**kwargs)
-
-
-env = aec_wrapper_fn(parallel_env)
