@@ -68,14 +68,9 @@ def run_expert(mission: str, variant: str | None = None, method: str = "nsb", se
         lay = env.sim.layout
         tr.layout = {"points": lay.points, "point_radius": lay.point_radius,
                      "segments": lay.segments}
-    bar = None
-    if progress:
-        try:
-            from tqdm import tqdm
+    from .media import progress_bar
 
-            bar = tqdm(total=steps, desc=f"{mission} ({env.config.variant}, {method})", unit="step")
-        except ImportError:  # pragma: no cover
-            bar = None
+    bar = progress_bar(steps, f"{mission} ({env.config.variant}, {method})" if progress else None)
     k = 0
     while env.agents:
         _, _, _, _, infos = env.step(env.expert_actions(method))
@@ -110,10 +105,8 @@ def run_expert(mission: str, variant: str | None = None, method: str = "nsb", se
             tr.frames.append(env.render())
         tr.info = info
         k += 1
-        if bar is not None:
-            bar.update(1)
-    if bar is not None:
-        bar.close()
+        bar.update(1)
+    bar.close()
     env.close()
     return tr
 

@@ -6,25 +6,38 @@ installed (the ``render`` and ``train`` extras), else nothing is shown.
 
 from __future__ import annotations
 
-import contextlib
-
 import numpy as np
 
 __all__ = ["progress_bar", "save_gif"]
 
 
-def progress_bar(total: int, desc: str, unit: str = "step", leave: bool = True):
-    """A tqdm bar of ``total`` ``unit`` (a null context without tqdm). Use as
-    ``with progress_bar(...) as bar: ... bar.update(1)``."""
+class _NullBar:
+    """:func:`progress_bar` when nothing is shown: ``update`` and ``close`` do nothing."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def update(self, n=1):
+        pass
+
+    def close(self):
+        pass
+
+
+def progress_bar(total: int, desc: str | None, unit: str = "step", leave: bool = True):
+    """A tqdm bar of ``total`` ``unit`` described by ``desc``; with ``desc`` None (no progress
+    asked) or without tqdm, a bar that shows nothing. Either has ``update(n)`` and ``close()``
+    and is a context manager."""
+    if not desc:
+        return _NullBar()
     try:
         from tqdm.auto import tqdm
     except ImportError:  # pragma: no cover (tqdm comes with the render and train extras)
-        class _Null(contextlib.nullcontext):
-            def update(self, n=1):
-                pass
-
-        return _Null()
-    return tqdm(total=total, desc=desc, unit=unit, leave=leave)
+        return _NullBar()
+    return tqdm(total=total, desc=str(desc), unit=unit, leave=leave)
 
 
 def save_gif(path: str, frames, frame_ms: float, desc: str | None = None) -> str:
@@ -42,13 +55,11 @@ def save_gif(path: str, frames, frame_ms: float, desc: str | None = None) -> str
     if not (np.isfinite(frame_ms) and frame_ms > 0):
         raise ValueError(f"save_gif: frame_ms must be finite and > 0, got {frame_ms!r}")
     images = []
-    bar = progress_bar(len(frames), desc, unit="frame") if desc else contextlib.nullcontext()
-    with bar:
+    with progress_bar(len(frames), desc, unit="frame") as bar:
         for f in frames:
             images.append(Image.fromarray(np.asarray(f, np.uint8)).convert(
                 "P", palette=Image.Palette.ADAPTIVE))
-            if desc:
-                bar.update(1)  # type: ignore[union-attr]
+            bar.update(1)
     images[0].save(path, save_all=True, append_images=images[1:], duration=round(frame_ms),
                    loop=0)
     return path

@@ -328,3 +328,20 @@ def test_the_legend_names_what_the_frame_draws():
     assert {"vessel", "current estimate", "planned barycenter path"} <= set(seen["vessel_fleet"])
     assert "barycenter" not in seen["manet"]  # MANET draws no barycenter
     assert Renderer.legend is True
+
+
+def test_save_gif_writes_with_and_without_a_progress_bar(tmp_path):
+    """``save_gif``'s frames are Pillow's adaptive palettes, with a bar or without one (the
+    side-by-side GIF is written without one: ``progress_bar`` then shows nothing)."""
+    from PIL import Image
+
+    from nsb_gym.media import progress_bar, save_gif
+
+    frames = [np.full((8, 8, 3), 40 * k, np.uint8) for k in range(3)]
+    for desc in (None, "writing"):
+        path = save_gif(str(tmp_path / f"{desc}.gif"), frames, 200.0, desc=desc)
+        im = Image.open(path)
+        assert im.n_frames == 3 and im.info["duration"] == 200
+    with progress_bar(3, None) as bar:
+        bar.update(1)
+    bar.close()

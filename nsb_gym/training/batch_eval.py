@@ -48,16 +48,11 @@ def run_batch(method, spec, seeds, policy=None, progress=None):
     obs, info = venv.reset(seed=seeds[0])
     eps = [Episode(method, s) for s in seeds]
     live = np.ones(B, dtype=bool)
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
+    from ..media import progress_bar
 
-        cfg = native.config
-        bar = tqdm(total=int(round(cfg.duration / cfg.dt)), desc=str(progress), unit="step",
-                   leave=False)
+    bar = progress_bar(native.config.max_steps, progress, leave=False)
     while live.any():
-        if bar is not None:
-            bar.update(1)
+        bar.update(1)
         if method in EXPERTS:
             a = native.expert_action(method)
         elif method == "zero_residual":
@@ -79,8 +74,7 @@ def run_batch(method, spec, seeds, policy=None, progress=None):
             ep.min_sep.append(float(src["min_separation"][b]))
             ep.collisions = int(src["collisions"][b])
         live &= ~done
-    if bar is not None:
-        bar.close()
+    bar.close()
     bv.close()
     return eps
 

@@ -142,11 +142,9 @@ def run_episode(method, spec, seed, policy=None, render=False, record_every=2, m
             s = dict(policy.spec, env_kwargs=spec["env_kwargs"])
         env = make_gym_env(s, render_mode=mode)
         obs, info = env.reset(seed=seed)
-    bar = None
-    if progress:
-        from ..media import progress_bar
+    from ..media import progress_bar
 
-        bar = progress_bar(env.unwrapped.config.max_steps, str(progress), leave=False)
+    bar = progress_bar(env.unwrapped.config.max_steps, progress, leave=False)
     step = 0
     while True:
         if render and step % record_every == 0 and len(ep.frames) < max_frames:
@@ -173,12 +171,10 @@ def run_episode(method, spec, seed, policy=None, render=False, record_every=2, m
         ep.min_sep.append(float(info["min_separation"]))
         ep.collisions = int(info["collisions"])
         step += 1
-        if bar is not None:
-            bar.update(1)
+        bar.update(1)
         if done:
             break
-    if bar is not None:
-        bar.close()
+    bar.close()
     env.close()
     return ep
 
@@ -551,14 +547,9 @@ def evaluate(env_id=None, models=(), episodes=5, out="eval_out", seed=100_000, m
     jobs += [(r.label, r, spec, r.label) for r in rule_pols]
     jobs += [(lab, p, spec, lab) for lab, p in zip(labels, policies)]
     os.makedirs(out, exist_ok=True)
-    bar = None
-    if progress:
-        try:
-            from tqdm import tqdm
+    from ..media import progress_bar
 
-            bar = tqdm(total=len(jobs), desc="evaluate", unit="method")
-        except ImportError:
-            bar = None
+    bar = progress_bar(len(jobs), "evaluate" if progress else None, unit="method")
     eps, rows, film = [], [], {}
     for label, pol, sp, method in jobs:
         got = _episodes(label, sp, seeds, pol, batched, method)
@@ -567,10 +558,8 @@ def evaluate(env_id=None, models=(), episodes=5, out="eval_out", seed=100_000, m
         if video and (label == "nsb" or (pol is not None and labels and label == labels[0])):
             film[label] = run_episode(method, sp, seeds[0], policy=pol, render=True,
                                       progress=f"filming {label}" if progress else None)
-        if bar is not None:
-            bar.update(1)
-    if bar is not None:
-        bar.close()
+        bar.update(1)
+    bar.close()
     summary = aggregate(rows)
     n_ep = len(seeds)
     title = (f"{env_id} {json.dumps(env_kwargs)}: {n_ep} episode{'s' * (n_ep != 1)}, "
