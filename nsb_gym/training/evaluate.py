@@ -631,14 +631,11 @@ def main(argv=None, prog="evaluate.py") -> int:
     methods = args.methods.split(",") if args.methods else None
     if args.model:  # models: torch's threads (one by default, as training)
         try:
-            import torch
-
-            torch.set_num_threads(max(1, args.torch_threads))
-            from ..wrappers import sb3 as _sb3
-
-            _sb3.TORCH_THREADS_CHECKED = True  # the thread count is this run's choice
-        except ImportError:
+            from ..wrappers.sb3 import set_torch_threads
+        except ImportError:  # no train extra: the models' loading says so
             pass
+        else:
+            set_torch_threads(args.torch_threads)
     try:
         res = evaluate(args.env, args.model, args.episodes, args.out, args.seed, methods, kw,
                        video=args.video, progress=args.progress, seeds=args.seeds,

@@ -208,10 +208,9 @@ def train(args) -> dict:
 
     if args.timesteps < 1:
         raise ValueError(f"--timesteps: expected >= 1, got {args.timesteps}")
-    torch.set_num_threads(max(1, args.torch_threads))
-    from ..wrappers import sb3 as _sb3
+    from ..wrappers.sb3 import set_torch_threads
 
-    _sb3.TORCH_THREADS_CHECKED = True  # the thread count is this run's choice
+    set_torch_threads(args.torch_threads)
     spec = _spec(args)
     out = args.out or _default_out(spec, args.seed)
     os.makedirs(out, exist_ok=True)

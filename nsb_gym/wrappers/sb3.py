@@ -29,11 +29,21 @@ from stable_baselines3.common.vec_env.base_vec_env import (
     VecEnvStepReturn,
 )
 
-__all__ = ["SharedPolicyVecEnv", "BatchedVecEnv", "check_torch_threads"]
+__all__ = ["SharedPolicyVecEnv", "BatchedVecEnv", "check_torch_threads", "set_torch_threads"]
 
 #: whether :func:`check_torch_threads` has run in this process (it warns once); the trainers set
 #: it after choosing the thread count themselves
 TORCH_THREADS_CHECKED = False
+
+
+def set_torch_threads(n: int) -> None:
+    """``torch.set_num_threads(max(1, n))``, a run's own choice: :func:`check_torch_threads`
+    then does not warn (the trainers and the evaluation call this)."""
+    global TORCH_THREADS_CHECKED
+    import torch
+
+    torch.set_num_threads(max(1, int(n)))
+    TORCH_THREADS_CHECKED = True
 
 
 def check_torch_threads() -> None:
