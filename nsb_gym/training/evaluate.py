@@ -310,13 +310,13 @@ def seed_text(seeds) -> str:
 def figure_title(env_id, env_kwargs, seeds) -> str:
     """``"<mission> (<variant>), <N> episodes, seeds <A-B>"`` (the default variant named)."""
     from ..envs.registry import GYM_IDS, REVISIONS, resolve
+    from .common import variant_of
 
     mission = GYM_IDS.get(env_id, env_id)
     variant = (env_kwargs or {}).get("variant")
     if env_id in GYM_IDS or env_id in REVISIONS:
-        mission, module = resolve(env_id)
-        if not variant:
-            variant = module.GymEnv.scenario_cls.config_cls.VARIANTS[0]
+        mission = resolve(env_id)[0]
+        variant = variant_of({"env": env_id, "env_kwargs": env_kwargs})
     n = len(seeds)
     return (f"{mission} ({variant or 'default'}), {n} episode{'s' * (n != 1)}, "
             f"seed{'s' * (n != 1)} {seed_text(seeds)}")

@@ -195,23 +195,19 @@ def obs_bounds(cfg, scenario):
     put("expert_action", -1.0, 1.0, True)
     put("action_history", -1.0, 1.0, True)
     box = position_box(cfg, scenario)
-    for name, width in (("neighbours", cfg.n_neighbours), ("obstacles", cfg.n_obstacles)):
-        if width:
-            s = sl[name]
-            idx = np.arange(s.start, s.stop).reshape(width, 3)
-            lo[idx[:, 2]], hi[idx[:, 2]] = 0.0, 1.0
-            unit[idx[:, 2]] = True
+    # the (x, y, present) entries of each listed neighbour and obstacle, (count, 3)
+    triples = {name: np.arange(sl[name].start, sl[name].stop).reshape(-1, 3)
+               for name in ("neighbours", "obstacles")}
+    for idx in triples.values():
+        lo[idx[:, 2]], hi[idx[:, 2]] = 0.0, 1.0
+        unit[idx[:, 2]] = True
     if box is not None:
         put("position", np.array(box[:2]), np.array(box[2:]))
-        if cfg.n_neighbours:
-            a, b = _relative(box, box)
-            idx = np.arange(sl["neighbours"].start, sl["neighbours"].stop).reshape(-1, 3)
-            lo[idx[:, :2]], hi[idx[:, :2]] = a, b
-        obox = _obstacle_box(scenario.layout())
-        if cfg.n_obstacles and obox is not None:
-            a, b = _relative(obox, box)
-            idx = np.arange(sl["obstacles"].start, sl["obstacles"].stop).reshape(-1, 3)
-            lo[idx[:, :2]], hi[idx[:, :2]] = a, b
+        boxes = {"neighbours": box, "obstacles": _obstacle_box(scenario.layout())}
+        for name, other in boxes.items():
+            if other is not None and triples[name].size:
+                a, b = _relative(other, box)
+                lo[triples[name][:, :2]], hi[triples[name][:, :2]] = a, b
     flo, fhi = scenario.feature_bounds(box)
     c = sl["alive"].stop
     lo[c:c + scenario.n_features], hi[c:c + scenario.n_features] = flo, fhi
